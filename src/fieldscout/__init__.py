@@ -1,0 +1,20 @@
+"""fieldscout: autonomous UAV weed mapping with MRF knowledge, expected-gain sampling and replanning."""
+
+from . import mrf
+from .errors import FieldscoutError, InputError
+from .grid import FieldGrid
+from .quality import ces, eps_per_plot, expected_gain, mpm_map, utility
+
+__all__ = [
+    "FieldGrid",
+    "FieldscoutError",
+    "InputError",
+    "ces",
+    "eps_per_plot",
+    "expected_gain",
+    "mpm_map",
+    "mrf",
+    "utility",
+]
+
+__version__ = "0.1.0"

@@ -1,0 +1,194 @@
+"""Compiled loopy-BP kernels on a 4-connected grid (numba).
+
+Messages live in one array ``msgs[d, r, c, :]``: the message *arriving* at plot ``(r, c)`` from its
+neighbour on side ``d`` (FROM_LEFT, FROM_RIGHT, FROM_UP, FROM_DOWN), normalised to sum 1. Messages
+from outside the grid are uniform and never updated. A sweep only updates messages whose sender
+and receiver both lie in the given array, so running the same kernel on a copied window holds the
+messages that enter the window from outside fixed: that is how the expected-gain map and local
+updates are computed without touching the whole field.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+FROM_LEFT, FROM_RIGHT, FROM_UP, FROM_DOWN = 0, 1, 2, 3
+
+
+# For each side a plot sends to: row and column step to the receiver, the incoming message the
+# cavity leaves out (the receiver's own), and the slot the message arrives in at the receiver.
+_SIDE_DR = (0, 0, 1, -1)
+_SIDE_DC = (1, -1, 0, 0)
+_SIDE_EXCL = (FROM_RIGHT, FROM_LEFT, FROM_DOWN, FROM_UP)
+_SIDE_ARRIVE = (FROM_LEFT, FROM_RIGHT, FROM_UP, FROM_DOWN)
+
+
+def send_matrices(psi_along: np.ndarray, psi_across: np.ndarray) -> np.ndarray:
+    """``P[side]`` with ``message[y] = sum_x cavity[x] * P[side][x, y]``, shape (4, K, K)."""
+    return np.ascontiguousarray(np.stack([psi_along, psi_along.T, psi_across, psi_across.T]))
+
+
+@njit(cache=True, nogil=True)
+def _update_plot(r, c, phi, src, dst, sendm, damping, cav):
+    """Recompute the (up to 4) messages that plot (r, c) sends; return the largest change."""
+    rows, cols, k = phi.shape
+    worst = 0.0
+    for side in range(4):
+        rr = r + _SIDE_DR[side]
+        cc = c + _SIDE_DC[side]
+        if rr < 0 or rr >= rows or cc < 0 or cc >= cols:
+            continue
+        excl = _SIDE_EXCL[side]
+        arrive = _SIDE_ARRIVE[side]
+        m = 0.0
+        for x in range(k):
+            v = phi[r, c, x]
+            for d in range(4):
+                if d != excl:
+                    v *= src[d, r, c, x]
+            cav[x] = v
+            if v > m:
+                m = v
+        if m <= 0.0:
+            m = 1.0
+        s = 0.0
+        for y in range(k):
+            acc = 0.0
+            for x in range(k):
+                acc += cav[x] * sendm[side, x, y]
+            s += acc
+            cav[k + y] = acc
+        # an all-zero message (contradictory evidence under forbidden pairs) becomes uniform;
+        # the beliefs then expose the contradiction instead of propagating NaN
+        inv = 1.0 / s if s > 0.0 else 0.0
+        for y in range(k):
+            v = cav[k + y] * inv if s > 0.0 else 1.0 / k
+            v = (1.0 - damping) * v + damping * dst[arrive, rr, cc, y]
+            diff = abs(v - dst[arrive, rr, cc, y])
+            if diff > worst:
+                worst = diff
+            dst[arrive, rr, cc, y] = v
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def run_loopy_bp(phi, msgs, sendm, tol, max_iters, damping, sequential, residuals):
+    """Iterate until the largest message change is below ``tol`` or ``max_iters`` sweeps.
+
+    ``msgs`` is updated in place. ``sequential``: Gauss-Seidel sweeps, alternately forward and
+    backward in row-major order (converges in about half the sweeps of flooding); otherwise
+    flooding, every message from the previous sweep's messages. ``residuals[t]`` receives the
+    largest change of sweep t. Returns the number of sweeps run.
+    """
+    rows, cols, k = phi.shape
+    cav = np.empty(2 * k)
+    src = msgs
+    for it in range(max_iters):
+        if not sequential:
+            src = msgs.copy()
+        worst = 0.0
+        forward = (it % 2 == 0) or not sequential
+        for t in range(rows * cols):
+            p = t if forward else rows * cols - 1 - t
+            r = p // cols
+            c = p - r * cols
+            w = _update_plot(r, c, phi, src, msgs, sendm, damping, cav)
+            if w > worst:
+                worst = w
+        residuals[it] = worst
+        if worst < tol:
+            return it + 1
+    return max_iters
+
+
+@njit(cache=True, nogil=True)
+def _disk_utility(phi, msgs, r0, c0, disk_dr, disk_dc):
+    """Sum over the disk around (r0, c0) of the max-marginal; plots off the array are skipped."""
+    rows, cols, k = phi.shape
+    total = 0.0
+    for t in range(disk_dr.shape[0]):
+        r = r0 + disk_dr[t]
+        c = c0 + disk_dc[t]
+        if r < 0 or r >= rows or c < 0 or c >= cols:
+            continue
+        s = 0.0
+        m = 0.0
+        for x in range(k):
+            b = phi[r, c, x] * msgs[0, r, c, x] * msgs[1, r, c, x] * msgs[2, r, c, x] * msgs[3, r, c, x]
+            s += b
+            if b > m:
+                m = b
+        if s > 0.0:
+            total += m / s
+    return total
+
+
+@njit(cache=True, nogil=True)
+def run_from_plot(phi, msgs, sendm, r, c, tol, max_sweeps):
+    """Gauss-Seidel BP after the evidence of plot (r, c) changed, touching only what moves.
+
+    The sweeps cover the bounding box of the plots whose outgoing messages changed by more
+    than ``tol`` in the previous sweep, grown by one plot (at first: the plot itself), so the
+    work spreads out from the change like a wave and stops where the messages settle.
+    Returns the sweeps run.
+    """
+    rows, cols, k = phi.shape
+    cav = np.empty(2 * k)
+    b_r0, b_r1, b_c0, b_c1 = r, r + 1, c, c + 1
+    for it in range(max_sweeps):
+        n_r0, n_r1, n_c0, n_c1 = rows, -1, cols, -1
+        h = b_c1 - b_c0
+        count = (b_r1 - b_r0) * h
+        for t in range(count):
+            q = t if it % 2 == 0 else count - 1 - t
+            pr = b_r0 + q // h
+            pc = b_c0 + q % h
+            w = _update_plot(pr, pc, phi, msgs, msgs, sendm, 0.0, cav)
+            if w > tol:  # some neighbour's incoming message moved: it must resend
+                n_r0 = min(n_r0, pr - 1)
+                n_r1 = max(n_r1, pr + 2)
+                n_c0 = min(n_c0, pc - 1)
+                n_c1 = max(n_c1, pc + 2)
+        if n_r1 < 0:
+            return it + 1
+        b_r0, b_r1 = max(n_r0, 0), min(n_r1, rows)
+        b_c0, b_c1 = max(n_c0, 0), min(n_c1, cols)
+    return max_sweeps
+
+
+@njit(cache=True, parallel=True)
+def gain_kernel(phi, msgs, sendm, cand_r, cand_c, disk_dr, disk_dc, half_r, half_c, tol,
+                max_sweeps, out_gain, out_sweeps):
+    """Eq. 4 for each candidate plot: clamp it to each class in turn inside its window, rerun BP
+    there from the current messages (window edges fixed), and compare disk utilities."""
+    rows, cols, k = phi.shape
+    n = cand_r.shape[0]
+    for t in prange(n):
+        r = cand_r[t]
+        c = cand_c[t]
+        r0 = max(r - half_r, 0)
+        r1 = min(r + half_r + 1, rows)
+        c0 = max(c - half_c, 0)
+        c1 = min(c + half_c + 1, cols)
+        base_phi = phi[r0:r1, c0:c1, :].copy()
+        base_msgs = msgs[:, r0:r1, c0:c1, :].copy()
+        lr = r - r0
+        lc = c - c0
+        before = _disk_utility(base_phi, base_msgs, lr, lc, disk_dr, disk_dc)
+        best = -1.0
+        used = 0
+        lphi = base_phi.copy()
+        for x in range(k):
+            if base_phi[lr, lc, x] <= 0.0:
+                continue  # a class the model forbids here cannot be observed
+            for y in range(k):
+                lphi[lr, lc, y] = 0.0
+            lphi[lr, lc, x] = 1.0
+            lm = base_msgs.copy()
+            used += run_from_plot(lphi, lm, sendm, lr, lc, tol, max_sweeps)
+            u = _disk_utility(lphi, lm, lr, lc, disk_dr, disk_dc)
+            if u > best:
+                best = u
+        out_gain[t] = best - before
+        out_sweeps[t] = used

@@ -1,0 +1,220 @@
+"""Pairwise Markov random fields on a field grid (the paper's Eq. 1).
+
+The model holds only the potentials, frozen; inference given observations lives in
+:mod:`fieldscout.mrf.belief_propagation` and sampling in :mod:`fieldscout.mrf.gibbs`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError
+from ..grid import FieldGrid
+
+if TYPE_CHECKING:
+    from .belief_propagation import Posterior
+
+__all__ = ["PairwiseMRF", "from_potentials", "m1", "m2"]
+
+
+def _readonly(a: NDArray) -> NDArray:
+    a = np.array(a, dtype=np.float64, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class PairwiseMRF:
+    """A pairwise MRF over the plots of ``grid`` with ``n_classes`` abundance classes.
+
+    ``P(x) ∝ exp(sum_i log_unary[i, x_i] + sum_(i,j) log_pair(x_i, x_j))``, where the pair
+    log-potential is ``log_along[x_left, x_right]`` for neighbours in one row (tillage
+    direction) and ``log_across[x_up, x_down]`` for neighbours in one column.
+
+    Attributes
+    ----------
+    grid : FieldGrid
+    n_classes : int
+        K; classes are 0..K-1.
+    log_along, log_across : ndarray, shape (K, K)
+        Pair log-potentials, finite or ``-inf`` (a forbidden pair).
+    log_unary : ndarray, shape (N, K)
+        Order-1 log-potentials per plot (zeros in the paper's models).
+    name : str
+        A short label for tables and figures.
+    """
+
+    grid: FieldGrid
+    n_classes: int
+    log_along: NDArray[np.float64]
+    log_across: NDArray[np.float64]
+    log_unary: NDArray[np.float64]
+    name: str = "user"
+    params: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        k = self.n_classes
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 2:
+            raise InputError(f"n_classes must be an integer >= 2, got {k!r}")
+        object.__setattr__(self, "n_classes", int(k))
+        for name in ("log_along", "log_across"):
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if a.shape != (k, k):
+                raise InputError(f"{name} must have shape ({k}, {k}), got {a.shape}")
+            if np.any(np.isnan(a)) or np.any(a == np.inf):
+                raise InputError(f"{name} must hold finite values or -inf, got {a!r}")
+            if not np.all(np.isfinite(a).any(axis=1)) or not np.all(np.isfinite(a).any(axis=0)):
+                raise InputError(f"{name} forbids every partner of some class")
+            object.__setattr__(self, name, _readonly(a))
+        u = np.asarray(self.log_unary, dtype=np.float64)
+        n = self.grid.n_plots
+        if u.shape == (k,):
+            u = np.broadcast_to(u, (n, k))
+        if u.shape != (n, k):
+            raise InputError(f"log_unary must have shape ({k},) or ({n}, {k}), got {u.shape}")
+        if np.any(np.isnan(u)) or np.any(u == np.inf) or not np.all(np.isfinite(u).any(axis=1)):
+            raise InputError("log_unary must be finite or -inf, with one allowed class per plot")
+        object.__setattr__(self, "log_unary", _readonly(u))
+        object.__setattr__(self, "params", dict(self.params))
+
+    # --------------------------------------------------------------- potentials
+    @property
+    def psi_along(self) -> NDArray[np.float64]:
+        """``exp(log_along)``, shifted so that its largest entry is 1."""
+        return np.exp(self.log_along - self.log_along.max())
+
+    @property
+    def psi_across(self) -> NDArray[np.float64]:
+        """``exp(log_across)``, shifted so that its largest entry is 1."""
+        return np.exp(self.log_across - self.log_across.max())
+
+    @property
+    def unary(self) -> NDArray[np.float64]:
+        """``exp(log_unary)`` per plot, each row scaled to a largest entry of 1, shape (N, K)."""
+        u = self.log_unary
+        return np.exp(u - u.max(axis=1, keepdims=True))
+
+    def log_score(self, fields: ArrayLike) -> NDArray[np.float64]:
+        """Unnormalised log-probability of each field in ``fields`` (shape ``(..., rows, cols)``)."""
+        x = self._check_fields(fields)
+        u = self.log_unary.reshape(*self.grid.shape, self.n_classes)
+        rr, cc = np.indices(self.grid.shape)
+        s = u[rr, cc, x].sum(axis=(-2, -1))
+        s = s + self.log_along[x[..., :, :-1], x[..., :, 1:]].sum(axis=(-2, -1))
+        s = s + self.log_across[x[..., :-1, :], x[..., 1:, :]].sum(axis=(-2, -1))
+        return s
+
+    def _check_fields(self, fields: ArrayLike) -> NDArray[np.int64]:
+        x = np.asarray(fields)
+        if x.shape[-2:] != self.grid.shape:
+            raise InputError(f"fields must end in shape {self.grid.shape}, got {x.shape}")
+        if not np.issubdtype(x.dtype, np.integer):
+            raise InputError(f"fields must hold integer classes, got dtype {x.dtype}")
+        if x.size and (x.min() < 0 or x.max() >= self.n_classes):
+            raise InputError(
+                f"field classes must lie in 0..{self.n_classes - 1}, got {x.min()}..{x.max()}"
+            )
+        return x.astype(np.int64)
+
+    # ------------------------------------------------------------ entry points
+    def sample(
+        self,
+        count: int = 1,
+        seed: int | np.random.Generator | None = 0,
+        sweeps: int | None = None,
+    ) -> NDArray[np.int8]:
+        """Draw ``count`` fields by Gibbs sampling; see :func:`fieldscout.mrf.gibbs.gibbs_sample`."""
+        from .gibbs import gibbs_sample
+
+        return gibbs_sample(self, count=count, seed=seed, sweeps=sweeps)
+
+    def posterior(
+        self,
+        observed: Mapping[int, int] | tuple[ArrayLike, ArrayLike] | None = None,
+        **options: Any,
+    ) -> Posterior:
+        """Marginals given the observed plots, by loopy belief propagation.
+
+        ``observed`` maps plot index -> class (a dict, or a pair of arrays ``(plots, classes)``).
+        Keyword options go to :func:`fieldscout.mrf.belief_propagation.infer`.
+        """
+        from .belief_propagation import infer
+
+        return infer(self, observed, **options)
+
+    def __repr__(self) -> str:
+        p = ", ".join(f"{k}={v:g}" for k, v in self.params.items())
+        g = self.grid
+        return f"PairwiseMRF({self.name}, {g.rows}x{g.cols}, K={self.n_classes}{', ' if p else ''}{p})"
+
+
+def _distance_potential(n_classes: int, beta: float) -> NDArray[np.float64]:
+    d = np.abs(np.subtract.outer(np.arange(n_classes), np.arange(n_classes)))
+    return beta * (1.0 - d / n_classes)
+
+
+def _check_beta(name: str, value: float) -> float:
+    if isinstance(value, bool) or not np.isfinite(value):
+        raise InputError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def m1(grid: FieldGrid, n_classes: int = 4, beta: float = 2.0) -> PairwiseMRF:
+    """The paper's isotropic model M1: ``log f_ij(xi, xj) = beta * (1 - |xi - xj| / K)``.
+
+    Examples
+    --------
+    >>> m = m1(FieldGrid(2, 2), n_classes=4, beta=2.0)
+    >>> m.log_along[0].tolist()
+    [2.0, 1.5, 1.0, 0.5]
+    """
+    beta = _check_beta("beta", beta)
+    pot = _distance_potential(n_classes, beta)
+    return PairwiseMRF(grid, n_classes, pot, pot, np.zeros(n_classes), "m1", {"beta": beta})
+
+
+def m2(grid: FieldGrid, n_classes: int = 4, beta_t: float = 4.0, beta_o: float = 1.0) -> PairwiseMRF:
+    """The paper's anisotropic model M2: ``beta_t`` along rows (tillage), ``beta_o`` across rows."""
+    beta_t = _check_beta("beta_t", beta_t)
+    beta_o = _check_beta("beta_o", beta_o)
+    return PairwiseMRF(
+        grid,
+        n_classes,
+        _distance_potential(n_classes, beta_t),
+        _distance_potential(n_classes, beta_o),
+        np.zeros(n_classes),
+        "m2",
+        {"beta_t": beta_t, "beta_o": beta_o},
+    )
+
+
+def from_potentials(
+    grid: FieldGrid,
+    log_along: ArrayLike,
+    log_across: ArrayLike | None = None,
+    log_unary: ArrayLike | None = None,
+    name: str = "user",
+) -> PairwiseMRF:
+    """A model from user log-potentials.
+
+    Parameters
+    ----------
+    log_along : array (K, K)
+        Log-potential of ``(x_left, x_right)`` for neighbours in one row.
+    log_across : array (K, K), optional
+        Log-potential of ``(x_up, x_down)``; defaults to ``log_along`` (isotropic).
+    log_unary : array (K,) or (N, K), optional
+        Order-1 log-potentials, shared or per plot; defaults to zeros.
+    """
+    along = np.asarray(log_along, dtype=np.float64)
+    if along.ndim != 2 or along.shape[0] != along.shape[1]:
+        raise InputError(f"log_along must be a square (K, K) array, got shape {along.shape}")
+    k = along.shape[0]
+    across = along if log_across is None else np.asarray(log_across, dtype=np.float64)
+    unary = np.zeros(k) if log_unary is None else np.asarray(log_unary, dtype=np.float64)
+    return PairwiseMRF(grid, k, along, across, unary, name)

@@ -1,0 +1,95 @@
+"""Figures: fields, estimated maps, uncertainty and flown paths, written as PNG files."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import BoundaryNorm, ListedColormap
+from numpy.typing import ArrayLike
+
+from .grid import FieldGrid
+
+__all__ = ["plot_class_map", "plot_path", "plot_scalar_map"]
+
+_CLASS_COLOURS = ["#f7fcb9", "#addd8e", "#41ab5d", "#005a32", "#00331c", "#001a0e"]
+
+
+def _class_cmap(k: int) -> tuple[ListedColormap, BoundaryNorm]:
+    colours = _CLASS_COLOURS[:k] if k <= len(_CLASS_COLOURS) else plt.get_cmap("viridis", k).colors
+    return ListedColormap(colours), BoundaryNorm(np.arange(k + 1) - 0.5, k)
+
+
+def _extent(grid: FieldGrid) -> list[float]:
+    return [0, grid.cols * grid.plot_size_m, grid.rows * grid.plot_size_m, 0]
+
+
+def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int):
+    cmap, norm = _class_cmap(n_classes)
+    img = ax.imshow(np.asarray(classes).reshape(grid.shape), cmap=cmap, norm=norm,
+                    extent=_extent(grid), interpolation="nearest")
+    cb = plt.colorbar(img, ax=ax, ticks=range(n_classes), fraction=0.046, pad=0.04)
+    cb.ax.set_yticklabels([f"class {k + 1}" for k in range(n_classes)])  # people count from 1
+    ax.set_xlabel("x (m, along rows)")
+    ax.set_ylabel("y (m)")
+    return img
+
+
+def plot_class_map(classes: ArrayLike, grid: FieldGrid, n_classes: int, path: str | Path,
+                   title: str = "") -> Path:
+    """Draw a map of abundance classes (0..K-1, shown as "class 1..K") to ``path``."""
+    fig, ax = plt.subplots(figsize=(7, 5))
+    _draw_classes(ax, grid, classes, n_classes)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_scalar_map(values: ArrayLike, grid: FieldGrid, path: str | Path, title: str = "",
+                    label: str = "", vmin: float | None = None, vmax: float | None = None) -> Path:
+    """Draw one number per plot (e.g. uncertainty 1 - max marginal) to ``path``."""
+    fig, ax = plt.subplots(figsize=(7, 5))
+    img = ax.imshow(np.asarray(values, dtype=float).reshape(grid.shape), cmap="magma",
+                    extent=_extent(grid), interpolation="nearest", vmin=vmin, vmax=vmax)
+    plt.colorbar(img, ax=ax, fraction=0.046, pad=0.04, label=label)
+    ax.set_title(title)
+    ax.set_xlabel("x (m, along rows)")
+    ax.set_ylabel("y (m)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_path(classes: ArrayLike, grid: FieldGrid, n_classes: int, start: int,
+              observed: Sequence[int], path: str | Path, title: str = "",
+              waypoints: Sequence[int] | None = None) -> Path:
+    """The flown route over a class map, like the paper's Fig. 5: the square is the start,
+    circles the observations, the stroke darkening as the mission advances."""
+    fig, ax = plt.subplots(figsize=(7, 5))
+    _draw_classes(ax, grid, classes, n_classes)
+    route = [start, *(waypoints if waypoints is not None else observed)]
+    xy = grid.centres_m(route)
+    n = len(xy) - 1
+    for t in range(n):
+        a = 0.15 + 0.85 * (t + 1) / max(n, 1)
+        ax.plot(xy[t : t + 2, 0], xy[t : t + 2, 1], color="#c51b8a", alpha=a, lw=1.6)
+    if observed:
+        oxy = grid.centres_m(list(observed))
+        ax.scatter(oxy[:, 0], oxy[:, 1], s=22, facecolors="none", edgecolors="#7a0177", lw=1.2,
+                   label="observation")
+    sxy = grid.centres_m([start])
+    ax.scatter(sxy[:, 0], sxy[:, 1], marker="s", s=70, color="#e31a1c", label="start", zorder=5)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,148 @@
+import itertools
+import warnings
+
+import numpy as np
+import pytest
+
+import fieldscout as fs
+from fieldscout.errors import ConvergenceError
+from fieldscout.mrf import exact_marginals, from_potentials
+
+from ..conftest import random_observations
+
+# Loopy BP is approximate on grids: measured max-abs errors against exact inference are
+# 0.013-0.021 on these grids for M1/M2; the bound leaves little slack on purpose.
+LBP_BOUND = 0.025
+
+
+def brute_force_marginals(model, observed):
+    k, n = model.n_classes, model.grid.n_plots
+    xs = np.array(list(itertools.product(range(k), repeat=n)), dtype=np.int64)
+    keep = np.all([xs[:, p] == c for p, c in observed.items()], axis=0) if observed else slice(None)
+    xs = xs[keep]
+    s = model.log_score(xs.reshape(-1, *model.grid.shape))
+    w = np.exp(s - s.max())
+    w /= w.sum()
+    return np.stack([(w[:, None] * (xs == c)).sum(axis=0) for c in range(k)], axis=1)
+
+
+@pytest.mark.parametrize("make", [fs.mrf.m1, fs.mrf.m2])
+def test_exact_oracle_matches_brute_force(make):
+    m = make(fs.FieldGrid(2, 4), n_classes=3)
+    obs = {1: 2, 6: 0}
+    assert np.allclose(exact_marginals(m, obs), brute_force_marginals(m, obs), atol=1e-12)
+    m3 = make(fs.FieldGrid(4, 2), n_classes=3)  # the transposed elimination order
+    assert np.allclose(exact_marginals(m3, obs), brute_force_marginals(m3, obs), atol=1e-12)
+
+
+def _models(grid, seed):
+    rng = np.random.default_rng(seed)
+    user = from_potentials(grid, 0.5 * rng.normal(size=(4, 4)), 0.5 * rng.normal(size=(4, 4)),
+                           0.5 * rng.normal(size=(grid.n_plots, 4)))
+    return [fs.mrf.m1(grid), fs.mrf.m2(grid), user]
+
+
+@pytest.mark.parametrize("shape", [(3, 3), (4, 4), (3, 6)])
+@pytest.mark.parametrize("with_evidence", [False, True])
+def test_lbp_is_close_to_exact(shape, with_evidence):
+    grid = fs.FieldGrid(*shape)
+    for model in _models(grid, seed=sum(shape)):
+        obs = {0: 1, grid.n_plots - 1: 3, grid.n_plots // 2: 2} if with_evidence else {}
+        post = model.posterior(obs)
+        exact = exact_marginals(model, obs)
+        assert post.converged
+        assert np.abs(post.marginals - exact).max() < LBP_BOUND, model.name
+
+
+def test_soft_evidence_matches_exact():
+    grid = fs.FieldGrid(4, 4)
+    model = fs.mrf.m1(grid)
+    lik = {5: [0.7, 0.1, 0.1, 0.1], 10: [0.05, 0.05, 0.1, 0.8]}
+    post = model.posterior(likelihoods=lik)
+    assert np.abs(post.marginals - exact_marginals(model, likelihoods=lik)).max() < LBP_BOUND
+
+
+def test_posterior_basics(paper_grid, m1_fields):
+    model = fs.mrf.m1(paper_grid)
+    obs = random_observations(paper_grid, m1_fields[0], 20, seed=1)
+    post = model.posterior(obs)
+    m = post.marginals
+    assert m.shape == (425, 4)
+    assert np.allclose(m.sum(axis=1), 1.0) and np.all(np.isfinite(m))
+    for p, c in obs.items():
+        assert m[p, c] == 1.0
+        assert post.map()[p] == c
+    assert post.utility() == pytest.approx(m.max(axis=1).sum())
+    assert post.converged and post.final_change < 1e-6 and post.iterations > 1
+    assert post.observed_mask.sum() == 20
+
+
+def test_same_answer_from_dict_and_arrays_and_schedules(paper_grid, m2_fields):
+    model = fs.mrf.m2(paper_grid)
+    obs = random_observations(paper_grid, m2_fields[1], 15, seed=2)
+    a = model.posterior(obs, tol=1e-9)
+    b = model.posterior((list(obs), list(obs.values())), schedule="flooding", damping=0.2, tol=1e-9)
+    assert np.abs(a.marginals - b.marginals).max() < 1e-5
+
+
+def test_warm_start_converges_faster_to_the_same_beliefs(paper_grid, m1_fields):
+    model = fs.mrf.m1(paper_grid)
+    obs = random_observations(paper_grid, m1_fields[2], 21, seed=3)
+    first = dict(list(obs.items())[:20])
+    last = dict(list(obs.items())[20:])
+    base = model.posterior(first)
+    cold = model.posterior(obs)
+    warm = base.observe(last)
+    assert warm.iterations < cold.iterations
+    assert np.abs(warm.marginals - cold.marginals).max() < 1e-5
+
+
+def test_local_update_is_close_to_global(paper_grid, m1_fields):
+    model = fs.mrf.m1(paper_grid)
+    obs = random_observations(paper_grid, m1_fields[3], 21, seed=4)
+    items = list(obs.items())
+    base = model.posterior(dict(items[:20]))
+    local = base.observe(dict(items[20:]), local_half=8)
+    full = base.observe(dict(items[20:]))
+    assert np.abs(local.marginals - full.marginals).max() < 5e-3
+
+
+def test_nonconvergence_is_reported_not_silent():
+    grid = fs.FieldGrid(6, 6)
+    rng = np.random.default_rng(0)
+    # two sweeps cannot reach 1e-12 on a grid with random unaries
+    model = from_potentials(grid, np.array([[0.0, 3.0], [3.0, 0.0]]), log_unary=rng.normal(size=(36, 2)))
+    with pytest.warns(RuntimeWarning, match="did not converge"):
+        post = model.posterior(max_iters=3, schedule="flooding", tol=1e-12)
+    assert not post.converged and np.all(np.isfinite(post.marginals))
+    with pytest.raises(ConvergenceError):
+        model.posterior(max_iters=3, tol=1e-12, on_nonconvergence="raise")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        post = model.posterior(max_iters=3, tol=1e-12, on_nonconvergence="ignore")
+    assert post.damping_used == 0.5
+
+
+@pytest.mark.parametrize(
+    ("obs", "needle"),
+    [({99: 0}, "outside"), ({0: 7}, "class 7"), (([0, 1], [1]), "differ"),
+     (([0, 0], [1, 1]), "duplicates")],
+)
+def test_bad_observations(obs, needle):
+    model = fs.mrf.m1(fs.FieldGrid(3, 3))
+    with pytest.raises(ValueError, match=needle):
+        model.posterior(obs)
+
+
+def test_bad_options_and_contradictions():
+    model = fs.mrf.m1(fs.FieldGrid(3, 3))
+    with pytest.raises(ValueError, match="damping"):
+        model.posterior(damping=1.0)
+    with pytest.raises(ValueError, match="schedule"):
+        model.posterior(schedule="random")
+    post = model.posterior({0: 1})
+    with pytest.raises(ValueError, match="already observed"):
+        post.observe({0: 2})
+    forbid = from_potentials(fs.FieldGrid(1, 2), np.array([[0.0, -np.inf], [-np.inf, 0.0]]))
+    with pytest.raises(ValueError, match="zero probability"):
+        forbid.posterior({0: 0, 1: 1})

@@ -1,0 +1,63 @@
+import numpy as np
+import pytest
+
+import fieldscout as fs
+from fieldscout.mrf import exact_marginals
+from fieldscout.mrf.gibbs import conditional_logits
+
+
+def test_sample_shape_dtype_and_seed(paper_grid):
+    m = fs.mrf.m1(paper_grid)
+    a = m.sample(3, seed=5, sweeps=20)
+    b = m.sample(3, seed=5, sweeps=20)
+    c = m.sample(3, seed=6, sweeps=20)
+    assert a.shape == (3, 17, 25) and a.dtype == np.int8
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert a.min() >= 0 and a.max() <= 3
+
+
+@pytest.mark.parametrize("fixture", ["m1_fields", "m2_fields"])
+def test_class_frequencies_are_those_of_the_paper_models(fixture, request):
+    fields = request.getfixturevalue(fixture)
+    freq = np.bincount(fields.ravel(), minlength=4) / fields.size
+    assert np.allclose(freq, [0.13, 0.37, 0.37, 0.13], atol=0.03), freq
+
+
+def test_m2_fields_are_smoother_along_rows(m2_fields):
+    along = np.mean(m2_fields[:, :, 1:] == m2_fields[:, :, :-1])
+    across = np.mean(m2_fields[:, 1:, :] == m2_fields[:, :-1, :])
+    assert along > across + 0.15
+
+
+def test_conditionals_match_brute_force():
+    g = fs.FieldGrid(2, 3)
+    rng = np.random.default_rng(0)
+    m = fs.mrf.from_potentials(g, rng.normal(size=(3, 3)), rng.normal(size=(3, 3)),
+                               rng.normal(size=(6, 3)))
+    x = rng.integers(0, 3, size=(1, 2, 3))
+    logits = conditional_logits(m, x)[0]
+    for plot in range(6):
+        r, c = g.rowcol(plot)
+        scores = []
+        for k in range(3):
+            y = x.copy()
+            y[0, r, c] = k
+            scores.append(m.log_score(y)[0])
+        want = np.array(scores) - scores[0]
+        assert np.allclose(logits[r, c] - logits[r, c, 0], want)
+
+
+def test_gibbs_marginals_match_exact_on_a_tiny_grid():
+    g = fs.FieldGrid(3, 3)
+    m = fs.mrf.m2(g, n_classes=3, beta_t=2.0, beta_o=0.5)
+    fields = m.sample(4000, seed=2, sweeps=30)
+    emp = np.stack([(fields.reshape(4000, -1) == k).mean(axis=0) for k in range(3)], axis=1)
+    assert np.abs(emp - exact_marginals(m)).max() < 0.03
+
+
+def test_bad_arguments():
+    m = fs.mrf.m1(fs.FieldGrid(2, 2))
+    with pytest.raises(ValueError, match="count"):
+        m.sample(0)
+    with pytest.raises(ValueError, match="sweeps"):
+        m.sample(1, sweeps=-3)
