@@ -1,0 +1,104 @@
+"""Route quality and speed of the planners, beside the targets of issue 3.
+
+Instances are fixed-seed random goal sets: 17 x 25 with n = 21 (5 seeds, own-plot and
+neighbour coverage), 50 x 50 with n = 50 and 100, 100 x 100 with n = 200. "Best known" is the
+best of: CP-SAT (30 s, hinted with our route; proven optimal where it says so), our planner
+with a long search, and (own-plot coverage) fast-tsp run for 10 s.
+
+Run: ``python benchmarks/bench_planning.py`` (``--siw-large`` also runs SIW on 100 x 100,
+which takes about a minute and 1 GB; ``--quick`` uses short oracle runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import fieldscout as fs
+from fieldscout.planning import NavigationTask, plan, siw_available
+from fieldscout.planning.exact import cpsat_plan
+from fieldscout.planning.route_planner import route_plan
+
+
+def instance(rows: int, cols: int, n: int, seed: int, coverage: str) -> NavigationTask:
+    grid = fs.FieldGrid(rows, cols)
+    rng = np.random.default_rng(seed)
+    plots = rng.choice(grid.n_plots, size=n + 1, replace=False)
+    return NavigationTask(grid=grid, start=int(plots[0]), goals=plots[1:].tolist(), coverage=coverage)
+
+
+def timed_plan(task: NavigationTask, planner: str = "auto", repeat: int = 5):
+    plan(task, planner)  # warm-up (numba compile on first use)
+    times, result = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        result = plan(task, planner)
+        times.append(time.perf_counter() - t)
+    result.check(task)
+    return result, float(np.median(times))
+
+
+def best_known(task: NavigationTask, ours, oracle_s: float):
+    cands = [ours]
+    if len(task.goals) <= 50:
+        try:
+            c = cpsat_plan(task, time_limit_s=oracle_s, hint=ours)
+            c.check(task)
+            cands.append(c)
+        except fs.InputError:  # no solution within the time limit
+            pass
+    cands.append(route_plan(task, time_limit_s=min(10.0, oracle_s), rounds=20))
+    best = min(cands, key=lambda p: p.cost)
+    proven = any(p.info.get("optimal") and abs(p.cost - best.cost) < 1e-6 for p in cands)
+    return best, proven
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--siw-large", action="store_true", help="also run SIW on 100 x 100, n = 200")
+    ap.add_argument("--quick", action="store_true", help="short oracle runs (3 s)")
+    args = ap.parse_args()
+    oracle_s = 3.0 if args.quick else 30.0
+    print(f"{'instance':<34}{'planner':<8}{'length m':>10}{'cost':>9}{'/best':>8}{'time ms':>10}")
+    summary: dict[str, list] = {}
+    cases = [(17, 25, 21, s, cov) for cov in ("self", "neighbours") for s in range(5)]
+    cases += [(50, 50, 50, 0, "self"), (50, 50, 50, 0, "neighbours"), (50, 50, 100, 0, "self"),
+              (50, 50, 100, 0, "neighbours"), (100, 100, 200, 0, "self"), (100, 100, 200, 0, "neighbours")]
+    for rows, cols, n, seed, cov in cases:
+        task = instance(rows, cols, n, seed, cov)
+        ours, dt = timed_plan(task)
+        best, proven = best_known(task, ours, oracle_s)
+        name = f"{rows}x{cols} n={n} {cov} seed={seed}"
+        ratio = ours.cost / best.cost
+        print(f"{name:<34}{'route':<8}{ours.length_m:>10.0f}{ours.cost:>9.1f}{ratio:>8.4f}{1e3 * dt:>10.1f}"
+              f"   best {best.cost:.1f} ({best.planner}{', optimal' if proven else ''})")
+        key = f"{rows}x{cols} n={n} {cov}"
+        summary.setdefault(key, []).append((ratio, dt, proven and ratio < 1 + 1e-9))
+        if siw_available() and (n <= 100 or args.siw_large):
+            siw, sdt = timed_plan(task, "siw", repeat=1)
+            print(f"{'':<34}{'siw':<8}{siw.length_m:>10.0f}{siw.cost:>9.1f}{siw.cost / best.cost:>8.4f}"
+                  f"{1e3 * sdt:>10.1f}   route is {100 * (1 - ours.length_m / siw.length_m):.1f} % shorter")
+            summary.setdefault("siw", []).append(1 - ours.length_m / siw.length_m)
+    print()
+    r = summary["17x25 n=21 self"]
+    worst = 100 * (max(x[0] for x in r) - 1)
+    print(f"n=21 own-plot: optimal on {sum(x[2] for x in r)}/5 (target >= 4), max +{worst:.2f} %"
+          f" (target <= 1 %), median {1e3 * np.median([x[1] for x in r]):.1f} ms (target <= 15 ms)")
+    r = summary["17x25 n=21 neighbours"]
+    print(f"n=21 neighbours: median +{100 * (np.median([x[0] for x in r]) - 1):.2f} % (target <= 2 %), "
+          f"max +{100 * (max(x[0] for x in r) - 1):.2f} % (target <= 3 %), "
+          f"median {1e3 * np.median([x[1] for x in r]):.1f} ms (target <= 20 ms)")
+    for cov in ("self", "neighbours"):
+        r = summary[f"100x100 n=200 {cov}"]
+        print(f"n=200 {cov}: +{100 * (r[0][0] - 1):.2f} % (target <= 1 %) "
+              f"in {1e3 * r[0][1]:.0f} ms (target <= 200 ms)")
+    if "siw" in summary:
+        s = summary["siw"]
+        print(f"route vs SIW: {100 * np.min(s):.1f}-{100 * np.max(s):.1f} % shorter, "
+              f"median {100 * np.median(s):.1f} % (target >= 15 %)")
+
+
+if __name__ == "__main__":
+    main()
