@@ -49,7 +49,7 @@ def best_known(task: NavigationTask, ours, oracle_s: float):
             cands.append(c)
         except fs.InputError:  # no solution within the time limit
             pass
-    cands.append(route_plan(task, time_limit_s=min(10.0, oracle_s), rounds=20))
+    cands.append(route_plan(task, time_limit_s=min(10.0, oracle_s), rounds=20, solver="fast-tsp"))
     best = min(cands, key=lambda p: p.cost)
     proven = any(p.info.get("optimal") and abs(p.cost - best.cost) < 1e-6 for p in cands)
     return best, proven

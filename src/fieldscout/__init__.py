@@ -3,6 +3,7 @@
 from . import mrf
 from .errors import FieldscoutError, InputError
 from .grid import FieldGrid
+from .mission import run_mission
 from .quality import ces, eps_per_plot, expected_gain, mpm_map, utility
 
 __all__ = [
@@ -14,6 +15,7 @@ __all__ = [
     "expected_gain",
     "mpm_map",
     "mrf",
+    "run_mission",
     "utility",
 ]
 

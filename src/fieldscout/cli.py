@@ -109,6 +109,116 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return v
+
+
+class _Progress:
+    """One status line on stderr, rewritten in place while the UAV flies."""
+
+    def __init__(self, total: int, unit: str):
+        self.total = total
+        self.unit = unit
+        self.tty = sys.stderr.isatty()
+        self.last = 0.0
+
+    def __call__(self, row: dict) -> None:
+        import time
+
+        now = time.monotonic()
+        if not self.tty and now - self.last < 2.0 and row["step"] + 1 < self.total:
+            return
+        self.last = now
+        score = f", CES {row['ces']:.2f}" if row["ces"] is not None else ""
+        line = (f"fieldscout: {row['step'] + 1}/{self.total} observations, {row['distance_m']:.0f} m flown, "
+                f"{row['budget_left']:.0f} {self.unit} left, {row['replans']} replans{score}")
+        print(("\r" + line + "   ") if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.tty:
+            print(file=sys.stderr)
+
+
+def _mission_config(args: argparse.Namespace) -> dict:
+    return {
+        "model": args.model, "rows": args.rows, "cols": args.cols, "classes": args.classes,
+        "plot_size": args.plot_size, "strategy": args.strategy, "cost_model": args.cost_model,
+        "budget": args.budget, "seed": args.seed, "sampling_limit": args.sampling_limit,
+        "n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner,
+        "noise": args.noise, "truth_source": args.truth_source,
+    }
+
+
+def _cmd_mission(args: argparse.Namespace) -> int:
+    import json
+
+    from .mission import NoisySensor, read_journal, run_mission
+    from .mission.outputs import write_mission_outputs
+
+    replay: list = []
+    if args.resume is not None:
+        out = Path(args.resume)
+        header, replay = read_journal(out / "journal.jsonl")
+        for key, value in header["config"].items():
+            setattr(args, key, value)
+        truth = load_fields(out / "truth.npy", args.classes)[0]
+        model = build_model(args, truth.shape)
+    else:
+        out = Path(args.out)
+        journal_path = out / "journal.jsonl"
+        if journal_path.exists() and not (out / "summary.json").exists() and not args.force:
+            raise InputError(f"{out} holds an unfinished mission: resume it with --resume {out}, "
+                             "or pass --force to start over")
+        if args.truth is not None:
+            fields = load_fields(args.truth, args.classes)
+            if not 0 <= args.index < len(fields):
+                raise InputError(f"--index {args.index} is outside 0..{len(fields) - 1} for {args.truth}")
+            truth = fields[args.index].astype(np.int64)
+            args.rows, args.cols = truth.shape
+            args.truth_source = f"{args.truth}[{args.index}]"
+        else:
+            args.truth_source = f"sampled from {args.model} with seed {args.seed}"
+        model = build_model(args, (args.rows, args.cols))
+        if args.truth is None:
+            truth = model.sample(1, seed=args.seed)[0].astype(np.int64)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").unlink(missing_ok=True)
+        np.save(out / "truth.npy", truth.astype(np.int8))
+    from .mission import get_cost_model
+
+    cm = get_cost_model(args.cost_model)
+    budget = cm.default_budget if args.budget is None else args.budget
+    args.budget = budget
+    sensor = None
+    if args.noise:
+        sensor = NoisySensor.symmetric(truth, model.n_classes, args.noise, seed=args.seed)
+    options = {}
+    if args.strategy == "replanning":
+        options = {"n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner}
+    total = int(np.floor(args.sampling_limit * model.grid.n_plots + 1e-9))
+    progress = _Progress(total, cm.budget_unit)
+    try:
+        result = run_mission(
+            truth, model, args.strategy, cm, budget, args.seed, sampling_limit=args.sampling_limit,
+            sensor=sensor, journal=out / "journal.jsonl", header={"config": _mission_config(args)},
+            replay=replay, progress=progress, strategy_options=options,
+        )
+    finally:
+        progress.close()
+    written = write_mission_outputs(result, out)
+    s = result.summary
+    print(json.dumps({k: s[k] for k in ("strategy", "observations", "distance_m", "replans", "ces",
+                                        "eps_per_plot", "compute_s", "stop_reason")}))
+    print(f"wrote {', '.join(p.name for p in written)} to {out}")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fieldscout", description=__doc__.splitlines()[0])
     parser.add_argument("--log-level", default="WARNING",
@@ -130,6 +240,32 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot-size", type=float, default=3.0, help="plot side in metres (default 3)")
     s.add_argument("--out", default="field.png", help="output PNG (default field.png)")
     s.set_defaults(func=_cmd_show)
+
+    from .mission import COST_MODELS
+    from .strategies import STRATEGIES
+
+    m = sub.add_parser("mission", help="fly a (simulated) field and map it (default: the paper's setting)")
+    _add_model_args(m)
+    m.add_argument("--truth", help=".npy of fields to fly over (default: sample one from the model)")
+    m.add_argument("--index", type=_nonneg_int, default=0, help="which field of --truth (default 0)")
+    m.add_argument("--strategy", choices=list(STRATEGIES), default="replanning",
+                   help="how plots are chosen (default replanning, the paper's)")
+    m.add_argument("--cost-model", choices=list(COST_MODELS), default="paper",
+                   help="paper: grid moves, budget in metres; energy: straight flight, joules (default paper)")
+    m.add_argument("--budget", type=_nonneg_float, default=None,
+                   help="flight budget in the cost model's unit (default 4500 m / 60000 J)")
+    m.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    m.add_argument("--sampling-limit", type=float, default=0.5, help="stop at this fraction observed (0.5)")
+    m.add_argument("--n-goals", type=_positive_int, default=None, help="replanning: goals per plan (5%% of plots)")
+    m.add_argument("--threshold-per-goal", type=_nonneg_float, default=0.6,
+                   help="replanning: replan when the deviation exceeds this times the goals (0.6)")
+    m.add_argument("--planner", choices=["auto", "route", "siw"], default="auto", help="route planner (auto)")
+    m.add_argument("--noise", type=float, default=0.0,
+                   help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
+    m.add_argument("--out", default="fieldscout-out", help="output folder (default ./fieldscout-out)")
+    m.add_argument("--resume", metavar="DIR", help="resume the interrupted mission journaled in DIR")
+    m.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
+    m.set_defaults(func=_cmd_mission, truth_source=None)
     return parser
 
 

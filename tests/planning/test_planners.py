@@ -139,3 +139,20 @@ def test_siw_respects_the_budget_by_cutting():
 def test_unknown_planner():
     with pytest.raises(ValueError, match="unknown planner"):
         plan(random_task(3, 3, 2, 0), "magic")
+
+
+@pytest.mark.parametrize("coverage", ["self", "neighbours"])
+def test_planning_is_deterministic(coverage):
+    """Missions replay their decisions on resume: the default planner must not vary."""
+    task = random_task(17, 25, 21, 7, coverage=coverage)
+    first = plan(task)
+    assert all(plan(task).observations == first.observations for _ in range(3))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_paper_size_neighbour_plans_are_valid(seed):
+    """Regression: two sites placed on one plot once made a plan observe a plot twice."""
+    task = random_task(17, 25, 21, seed, coverage="neighbours")
+    p = plan(task)
+    p.check(task)
+    assert len(set(p.observations)) == len(p.observations)

@@ -1,10 +1,14 @@
 """Visiting order: the shortest path from a start through every stop (an open-path TSP, or a
-tour back to launch), by fast-tsp's Or-opt/Lin-Kernighan search and a compiled polish.
+tour back to launch).
 
-Why fast-tsp: measured here it returns the proven optimum at n = 21 in ~10 ms and is within
-0.3 % of LKH at n = 200 in 60 ms, it is a small MIT wheel with no solver runtime, and it accepts
-any symmetric integer matrix; pyvrp's richer model (prizes, distance limits) is not needed once
-the budget is handled by :mod:`fieldscout.planning.orienteering`.
+Two engines. Our own iterated local search (compiled 2-opt/Or-opt with seeded double-bridge
+kicks) is the default up to 60 stops: it is deterministic, which missions need (same seed, same
+flight; a resumed mission must replay the same decisions), and it finds the CP-SAT optimum on the
+paper's n = 21 instances in ~2 ms. Beyond, fast-tsp (MIT wheel, Or-opt/Lin-Kernighan) is ~1 %
+shorter in the same time; it is time-limited and seeded internally, so its tours can differ
+from run to run (measured: 4 distinct tours in 5 runs at n = 23). pyvrp's richer model
+(prizes, distance limits) is not needed once :mod:`fieldscout.planning.orienteering` handles the
+budget.
 """
 
 from __future__ import annotations
@@ -107,6 +111,35 @@ def _polish(dist, path, fixed_end):
     return path
 
 
+@njit(cache=True)
+def _ils(dist, path, fixed_end, kicks, seed):
+    """Iterated local search: polish, then repeatedly apply a random double-bridge kick to
+    the best path and polish it, keeping improvements. Seeded: same inputs, same path."""
+    np.random.seed(seed)  # noqa: NPY002 - numba's generator is seeded this way, per call
+    n = path.shape[0]
+    last = n - 2 if fixed_end else n - 1
+    best = _polish(dist, path.copy(), fixed_end)
+    best_len = 0.0
+    for t in range(n - 1):
+        best_len += dist[best[t], best[t + 1]]
+    if last < 4:
+        return best
+    for _ in range(kicks):
+        cuts = np.sort(np.random.choice(last, 3, replace=False) + 1)  # noqa: NPY002
+        p1, p2, p3 = cuts[0], cuts[1], cuts[2]
+        if p3 - p1 < 2:
+            continue
+        trial = np.concatenate((best[:p1], best[p2 : p3 + 1], best[p1:p2], best[p3 + 1 :]))
+        trial = _polish(dist, trial, fixed_end)
+        length = 0.0
+        for t in range(n - 1):
+            length += dist[trial[t], trial[t + 1]]
+        if length < best_len - 1e-9:
+            best = trial
+            best_len = length
+    return best
+
+
 def polish_path(dist: NDArray[np.float64], path: list[int] | NDArray[np.int64], fixed_end: bool) -> list[int]:
     """Improve ``path`` (first node fixed; last too when ``fixed_end``) by 2-opt and Or-opt."""
     p = np.asarray(path, dtype=np.int64).copy()
@@ -115,7 +148,8 @@ def polish_path(dist: NDArray[np.float64], path: list[int] | NDArray[np.int64], 
     return _polish(np.ascontiguousarray(dist, dtype=np.float64), p, fixed_end).tolist()
 
 
-def order_stops(dist: NDArray[np.float64], *, end: int | None = None, time_limit_s: float = 0.05) -> list[int]:
+def order_stops(dist: NDArray[np.float64], *, end: int | None = None, time_limit_s: float = 0.05,
+                solver: str = "auto", seed: int = 0) -> list[int]:
     """Shortest path from node 0 through every node of ``dist``.
 
     Parameters
@@ -126,7 +160,15 @@ def order_stops(dist: NDArray[np.float64], *, end: int | None = None, time_limit
         A node the path must finish at (0 for a closed tour back to the start); by default the
         path ends wherever is shortest.
     time_limit_s : float
-        Wall-clock cap for the local search (it stops earlier once converged).
+        Wall-clock cap for fast-tsp's search (it stops earlier once converged).
+    solver : {"auto", "ils", "fast-tsp"}
+        ``"ils"``: nearest-neighbour start, 2-opt/Or-opt and seeded double-bridge kicks,
+        deterministic; optimal on the paper's n = 21 instances measured in ~2 ms.
+        ``"fast-tsp"``: fast-tsp's Or-opt/Lin-Kernighan search, about 1 % shorter than the ILS
+        on hundreds of stops but not reproducible (seeded internally, time-limited).
+        ``"auto"`` (default): ILS up to :data:`ILS_MAX_STOPS` stops, fast-tsp beyond.
+    seed : int
+        Seed of the ILS kicks.
 
     Returns
     -------
@@ -134,12 +176,16 @@ def order_stops(dist: NDArray[np.float64], *, end: int | None = None, time_limit
         The nodes in visiting order, starting with 0 (and ending with ``end`` if given; a closed
         tour does not repeat 0).
     """
+    if solver not in ("auto", "ils", "fast-tsp"):
+        raise ValueError(f"unknown ordering solver {solver!r}; expected auto, ils or fast-tsp")
     m = dist.shape[0]
     middle = [v for v in range(1, m) if v != end]
     if m <= 1:
         return [0]
     if len(middle) <= 7:
         return _brute_force(dist, middle, end)
+    if solver == "ils" or (solver == "auto" and len(middle) <= ILS_MAX_STOPS):
+        return _ils_order(dist, middle, end, seed)
     top = float(dist.max())
     scale = _SCALE / top if top > 0 else 1.0
     d_int = np.rint(dist * scale).astype(np.int64)
@@ -170,6 +216,33 @@ def order_stops(dist: NDArray[np.float64], *, end: int | None = None, time_limit
         seq.remove(end)
         seq.append(end)
     return polish_path(dist, seq, fixed_end=end is not None)
+
+
+#: Up to this many stops "auto" orders with the deterministic ILS.
+ILS_MAX_STOPS = 60
+
+
+def ils_kicks(n: int) -> int:
+    """Kicks for ``n`` stops: enough to find the optimum at the paper's n = 21 on nearly every
+    instance measured, and to stay near 0.1 s at n = 200."""
+    return int(np.clip(4000 // max(n, 1), 20, 400))
+
+
+def _ils_order(dist: NDArray[np.float64], middle: list[int], end: int | None, seed: int) -> list[int]:
+    # nearest neighbour from the start, then iterated local search
+    left = set(middle)
+    path = [0]
+    while left:
+        here = path[-1]
+        nxt = min(left, key=lambda v: (dist[here, v], v))
+        path.append(nxt)
+        left.remove(nxt)
+    if end is not None:
+        path.append(end)
+    kicks = ils_kicks(len(middle))
+    out = _ils(np.ascontiguousarray(dist, dtype=np.float64), np.asarray(path, dtype=np.int64),
+               end is not None, kicks, int(seed)).tolist()
+    return out[:-1] if end == 0 else out
 
 
 #: fast-tsp solves up to 20 nodes exactly by Held-Karp, which takes ~60 ms at 20 nodes; from

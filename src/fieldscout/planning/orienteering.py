@@ -25,7 +25,7 @@ def _value(task: NavigationTask, site: Site) -> float:
     return float(sum(values[g] for g in site.goals))
 
 
-def fit_budget(task: NavigationTask, sites: list[Site], time_limit_s: float) -> list[Site]:
+def fit_budget(task: NavigationTask, sites: list[Site], time_limit_s: float, solver: str = "auto") -> list[Site]:
     """Return the sites (in order) that fit ``task.budget``; raise :class:`InfeasiblePlanError`
     only if the return leg alone does not fit."""
     from .route_planner import order_sites  # the ordering lives with the route planner
@@ -56,9 +56,9 @@ def fit_budget(task: NavigationTask, sites: list[Site], time_limit_s: float) -> 
         k = int(np.argmin(ratio))
         dropped.append(sites.pop(k))
         if len(dropped) % 8 == 0 and sites:  # re-optimise the order now and then
-            sites = order_sites(task, sites, time_limit_s)
+            sites = order_sites(task, sites, time_limit_s, solver)
     if sites:
-        sites = order_sites(task, sites, time_limit_s)
+        sites = order_sites(task, sites, time_limit_s, solver)
     # put back the most valuable dropped sites wherever they fit most cheaply
     for site in sorted(dropped, key=lambda s: -_value(task, s)):
         plots = [s.plot for s in sites]

@@ -80,12 +80,12 @@ def _stops_matrix(task: NavigationTask, plots: list[int]) -> tuple[NDArray, int 
     return task.grid.distance_m(s[:, None], s[None, :], task.metric), end
 
 
-def order_sites(task: NavigationTask, sites: list[Site], time_limit_s: float) -> list[Site]:
+def order_sites(task: NavigationTask, sites: list[Site], time_limit_s: float, solver: str = "auto") -> list[Site]:
     """Sites in the shortest visiting order from the start."""
     if len(sites) <= 1:
         return list(sites)
     dist, end = _stops_matrix(task, [s.plot for s in sites])
-    order = order_stops(dist, end=end, time_limit_s=time_limit_s)
+    order = order_stops(dist, end=end, time_limit_s=time_limit_s, solver=solver)
     return [sites[i - 1] for i in order if 1 <= i <= len(sites)]
 
 
@@ -116,6 +116,21 @@ def placed_order_search(task: NavigationTask, sites: list[Site]) -> list[Site]:
     out = [sites[i] for i in order]
     for s, c in zip(out, choice, strict=True):
         s.plot = int(s.options[c])
+    return merge_coincident(task, out)
+
+
+def merge_coincident(task: NavigationTask, sites: list[Site]) -> list[Site]:
+    """Sites placed on the same plot become one observation serving all their goals."""
+    first: dict[int, Site] = {}
+    out = []
+    for s in sites:
+        if s.plot in first:
+            keep = first[s.plot]
+            keep.goals.extend(s.goals)
+            keep.options = _options(task, keep.goals)
+        else:
+            first[s.plot] = s
+            out.append(s)
     return out
 
 
@@ -137,10 +152,10 @@ def try_splits(task: NavigationTask, sites: list[Site]) -> list[Site]:
     return sites
 
 
-def place_sites(task: NavigationTask, sites: list[Site]) -> None:
+def place_sites(task: NavigationTask, sites: list[Site]) -> list[Site]:
     """Move each site, in the given order, to the option that makes the path shortest (DP)."""
     if not sites:
-        return
+        return sites
     g = task.grid
     prev_plots = np.array([task.start], dtype=np.int64)
     prev_cost = np.zeros(1)
@@ -158,6 +173,7 @@ def place_sites(task: NavigationTask, sites: list[Site]) -> None:
     for i in range(len(sites) - 1, -1, -1):
         sites[i].plot = int(sites[i].options[k])
         k = int(back[i][k])
+    return merge_coincident(task, sites)
 
 
 def drop_redundant(task: NavigationTask, sites: list[Site]) -> list[Site]:
@@ -192,19 +208,24 @@ def time_limit_for(n: int) -> float:
     return float(np.clip(0.0005 * n, 0.006, 0.15))
 
 
-def route_plan(task: NavigationTask, *, time_limit_s: float | None = None, rounds: int = 4) -> Plan:
-    """Plan ``task`` with the default planner; see the module docstring."""
+def route_plan(task: NavigationTask, *, time_limit_s: float | None = None, rounds: int = 4,
+               solver: str = "auto") -> Plan:
+    """Plan ``task`` with the default planner; see the module docstring.
+
+    ``solver`` picks the ordering engine (:func:`~fieldscout.planning.ordering.order_stops`):
+    the default is deterministic up to 60 stops; ``"ils"`` makes it deterministic at any size.
+    ``time_limit_s`` caps fast-tsp's search (default: ~10 ms at 21 stops, 0.1 s at 200).
+    """
     t0 = time.perf_counter()
     limit = time_limit_for(len(task.goals)) if time_limit_s is None else time_limit_s
-    sites = order_sites(task, initial_sites(task), limit)
+    sites = order_sites(task, initial_sites(task), limit, solver)
     if task.coverage == "neighbours":
         best = _route_cost(task, sites)
         for _ in range(rounds):
             if len(sites) <= PLACED_SEARCH_MAX_SITES:
                 sites = placed_order_search(task, sites)
             else:
-                place_sites(task, sites)
-                sites = polish_sites(task, sites)
+                sites = polish_sites(task, place_sites(task, sites))
             sites = drop_redundant(task, sites)
             cost = _route_cost(task, sites)
             if cost >= best - 1e-9:
@@ -212,6 +233,6 @@ def route_plan(task: NavigationTask, *, time_limit_s: float | None = None, round
             best = cost
         if len(sites) <= PLACED_SEARCH_MAX_SITES:
             sites = try_splits(task, sites)
-        place_sites(task, sites)
-    sites = fit_budget(task, sites, limit)
+        sites = place_sites(task, sites)
+    sites = fit_budget(task, sites, limit, solver)
     return build_plan(task, [s.plot for s in sites], "route", time.perf_counter() - t0)

@@ -1,0 +1,47 @@
+"""Writing a finished mission to a folder: summary, trace and figures."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .loop import TRACE_COLUMNS, MissionResult
+
+__all__ = ["write_mission_outputs"]
+
+
+def write_mission_outputs(result: MissionResult, out: Path) -> list[Path]:
+    """Write ``summary.json``, ``trace.csv`` and the PNG figures; return the paths written."""
+    from ..plotting import plot_class_map, plot_path, plot_scalar_map
+
+    out.mkdir(parents=True, exist_ok=True)
+    model = result.posterior.model
+    grid = model.grid
+    k = model.n_classes
+    written = []
+    with open(out / "trace.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(TRACE_COLUMNS))
+        w.writeheader()
+        for row in result.trace:
+            w.writerow({c: ("" if row[c] is None else row[c]) for c in TRACE_COLUMNS})
+    written.append(out / "trace.csv")
+    s = result.summary
+    title = f"{s['strategy']} on {s['model'].upper()}, {s['cost_model']} cost model"
+    if result.truth is not None:
+        written.append(plot_class_map(result.truth, grid, k, out / "truth.png", "truth"))
+    score = f"CES {s['ces']:.2f}, eps/N {s['eps_per_plot']:.2f}" if s["ces"] is not None else ""
+    written.append(plot_class_map(result.estimate, grid, k, out / "map.png",
+                                  f"estimated map (MPM) - {score}"))
+    written.append(plot_scalar_map(1 - result.posterior.max_marginals(), grid, out / "uncertainty.png",
+                                   "uncertainty: 1 - max marginal", "1 - max_k P(x_i = k | observations)",
+                                   vmin=0.0, vmax=1 - 1 / k))
+    background = result.truth if result.truth is not None else result.estimate
+    written.append(plot_path(background, grid, k, result.launch, result.path, out / "path.png",
+                             f"{title}: {s['observations']} observations, {s['distance_m']:.0f} m"))
+    summary = {k_: (float(v) if isinstance(v, np.floating) else v) for k_, v in s.items()}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    written.append(out / "summary.json")
+    return written

@@ -1,0 +1,120 @@
+"""The paper's strategy: plan a route through the n best plots, fly it, replan on surprise.
+
+Algorithm 1 (``ReplanningLoop``): goals <- the n plots of highest expected quality gain (Eq. 4),
+excluding observed plots and their neighbours; plan the route under the remaining budget
+(neighbour coverage: observing a plot also covers its neighbours); execute; repeat until no plan.
+
+Algorithm 2 (``Execute``): after each observation the posterior is updated; the deviation
+``|observed class - expected class|`` (expected: the MPM class just before observing) is
+accumulated, and when it exceeds the threshold the plan is abandoned and the gains are
+recomputed from everything observed so far.
+
+The threshold. The paper writes it as ``0.6 * N`` with N "the total number of plots in the
+field", but with N = 425 that is 255 class-steps of error, more than a whole 50 % sampling run
+accumulates, while its tables report a replan every ~21 observations. We read N as the plan's
+number of goals n: the threshold is ``threshold_per_goal * n`` = 0.6 x 21 = 12.6, a mean surprise
+of 0.6 class per observed goal. ``threshold`` overrides it with an absolute number. The paper
+also refreshes the gains only when the threshold is crossed; after a plan completes without
+that, the next goals come from the same (stale) gain map, as here (``refresh_gains="on_replan"``;
+``"always"`` recomputes them for every plan).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from ..planning import plan as plan_route
+from .base import GainTracker, MissionView
+
+__all__ = ["Replanning"]
+
+
+class Replanning:
+    """The paper's replanning strategy (Algorithms 1-2).
+
+    Parameters
+    ----------
+    n_goals : int, optional
+        Goals per plan; default 5 % of the field (the paper's 21 of 425).
+    threshold_per_goal : float
+        Replan when the accumulated deviation exceeds this times the plan's goal count.
+    threshold : float, optional
+        An absolute threshold instead.
+    radius_m : float
+        Eq. 4's radius (12 m).
+    planner : str
+        Route planner (``"auto"``, or the paper's ``"siw"``).
+    refresh_gains : {"on_replan", "always"}
+    """
+
+    name = "replanning"
+
+    def __init__(self, n_goals: int | None = None, threshold_per_goal: float = 0.6,
+                 threshold: float | None = None, radius_m: float = 12.0, planner: str = "auto",
+                 refresh_gains: str = "on_replan"):
+        if n_goals is not None and n_goals < 1:
+            raise InputError(f"n_goals must be >= 1, got {n_goals!r}")
+        if threshold_per_goal < 0 or (threshold is not None and threshold < 0):
+            raise InputError("the replanning threshold must be >= 0")
+        if refresh_gains not in ("on_replan", "always"):
+            raise InputError(f"refresh_gains must be 'on_replan' or 'always', got {refresh_gains!r}")
+        self.n_goals = n_goals
+        self.threshold_per_goal = float(threshold_per_goal)
+        self.threshold = threshold
+        self.planner = planner
+        self.refresh_gains = refresh_gains
+        self.tracker = GainTracker(radius_m)
+        self.episodes = 0
+        self.deviation = 0.0
+        self._plan_threshold = np.inf
+        self._stale = True
+
+    @property
+    def replans(self) -> int:
+        return max(self.episodes - 1, 0)
+
+    def _goals(self, view: MissionView, gains: np.ndarray) -> tuple[list[int], list[float]]:
+        n = self.n_goals or max(1, round(0.05 * view.grid.n_plots))
+        n = min(n, view.left_to_observe)
+        ok = np.isfinite(gains) & (gains > 1e-9)
+        observed = view.observed_mask()
+        if observed.any():
+            ok &= ~view.grid.neighbour_mask(np.flatnonzero(observed))
+        ok &= view.affordable_mask()
+        cand = np.flatnonzero(ok)
+        if cand.size == 0 or n <= 0:
+            return [], []
+        best = cand[np.lexsort((cand, -gains[cand]))][:n]  # highest gain first, ties by index
+        return best.tolist(), gains[best].tolist()
+
+    def next_plots(self, view: MissionView) -> list[int]:
+        if view.left_to_observe <= 0:
+            return []
+        if self._stale or self.refresh_gains == "always":
+            gains = self.tracker.full(view.posterior)
+            self._stale = False
+        else:
+            gains = self.tracker.gains
+        goals, values = self._goals(view, gains)
+        if not goals and self.tracker.computations and self.tracker._posterior is not view.posterior:
+            gains = self.tracker.full(view.posterior)  # the stale map ran dry: look again
+            goals, values = self._goals(view, gains)
+        if not goals:
+            return []
+        task = view.navigation_task(goals, values, coverage="neighbours")
+        route = plan_route(task, self.planner)
+        if route.is_empty:
+            return []
+        self.episodes += 1
+        self.deviation = 0.0
+        self._plan_threshold = (self.threshold if self.threshold is not None
+                                else self.threshold_per_goal * len(goals))
+        return list(route.observations)
+
+    def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
+        self.deviation += abs(int(observed) - int(expected))
+        if self.deviation > self._plan_threshold:
+            self._stale = True
+            return True
+        return False

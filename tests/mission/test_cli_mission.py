@@ -1,0 +1,93 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+
+def cli(*args, cwd, **kw):
+    return subprocess.run([sys.executable, "-m", "fieldscout.cli", "mission", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300, **kw)
+
+
+def test_default_mission_writes_everything(tmp_path):
+    out = cli(cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    d = tmp_path / "fieldscout-out"
+    for name in ("summary.json", "trace.csv", "truth.png", "map.png", "uncertainty.png", "path.png",
+                 "journal.jsonl"):
+        assert (d / name).exists(), name
+    s = json.loads((d / "summary.json").read_text())
+    for key in ("strategy", "model", "cost_model", "budget", "observations", "distance_m", "energy_j",
+                "replans", "ces", "eps_per_plot", "compute_s"):
+        assert key in s
+    assert s["strategy"] == "replanning" and s["model"] == "m1" and s["budget"] == 4500.0
+    assert s["compute_s"] < 5.0
+    lines = (d / "trace.csv").read_text().strip().splitlines()
+    assert len(lines) == s["observations"] + 1
+    assert "observations" in out.stderr  # the progress line
+
+
+def _kill_midway(args, d, cwd, min_lines):
+    proc = subprocess.Popen([sys.executable, "-m", "fieldscout.cli", "mission", *args, "--out", str(d)],
+                            cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    journal = d / "journal.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if journal.exists() and journal.read_text().count("\n") >= min_lines:
+            break
+        time.sleep(0.005)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (d / "summary.json").exists(), "the mission finished before it could be killed"
+
+
+@pytest.mark.parametrize("strategy", ["replanning", "greedy-constrained"])
+def test_resume_after_kill_gives_the_uninterrupted_map(tmp_path, strategy):
+    args = ["--strategy", strategy, "--seed", "3", "--model", "m2"]
+    full = cli(*args, "--out", "full", cwd=tmp_path)
+    assert full.returncode == 0, full.stderr
+    d = tmp_path / "crashed"
+    _kill_midway(args, d, tmp_path, min_lines=25)
+    # a crash mid-write leaves half a line: it must be tolerated
+    with open(d / "journal.jsonl", "a") as fh:
+        fh.write('{"type":"observation","step":')
+    refused = cli(*args, "--out", "crashed", cwd=tmp_path)
+    assert refused.returncode == 2 and "--resume" in refused.stderr
+    resumed = cli("--resume", "crashed", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    a = json.loads((tmp_path / "full" / "summary.json").read_text())
+    b = json.loads((d / "summary.json").read_text())
+    for key in ("observations", "distance_m", "replans", "ces", "eps_per_plot", "energy_j"):
+        assert a[key] == b[key], key
+
+    def plots(p):
+        return [line.split(",")[1] for line in p.read_text().splitlines()[1:]]
+
+    assert plots(tmp_path / "full" / "trace.csv") == plots(d / "trace.csv")
+
+
+def test_bad_input_is_one_line_exit_2(tmp_path):
+    np.save(tmp_path / "wrong.npy", np.full((1, 4, 4), 7, dtype=np.int8))
+    (tmp_path / "empty").mkdir()
+    bad = tmp_path / "badjournal"
+    bad.mkdir()
+    (bad / "journal.jsonl").write_text("this is not json\n")
+    cases = [
+        ("--strategy", "zigzag"),
+        ("--truth", "wrong.npy"),
+        ("--truth", "missing.npy"),
+        ("--budget", "-5"),
+        ("--resume", "empty"),
+        ("--resume", "badjournal"),
+        ("--sampling-limit", "2"),
+    ]
+    for args in cases:
+        out = cli(*args, cwd=tmp_path)
+        assert out.returncode == 2, (args, out.stdout, out.stderr)
+        lines = [x for x in out.stderr.strip().splitlines() if x.strip()]
+        assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in out.stderr, (args, out.stderr)
