@@ -46,8 +46,8 @@ def _nonneg_int(text: str) -> int:
 
 
 def _add_model_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", choices=sorted(MODELS), default="m1",
-                   help="prior MRF: the paper's isotropic M1 or anisotropic M2 (default m1)")
+    p.add_argument("--model", default="m1",
+                   help="prior MRF: the paper's isotropic m1 or anisotropic m2 (campaigns: a comma list; default m1)")
     p.add_argument("--rows", type=_positive_int, default=17, help="plot rows (default 17)")
     p.add_argument("--cols", type=_positive_int, default=25, help="plot columns (default 25)")
     p.add_argument("--classes", type=_positive_int, default=4, help="abundance classes K (default 4)")
@@ -55,6 +55,8 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_model(args: argparse.Namespace, shape: tuple[int, int] | None = None) -> PairwiseMRF:
+    if args.model not in MODELS:
+        raise InputError(f"unknown model {args.model!r}; choose from {', '.join(MODELS)}")
     rows, cols = shape if shape is not None else (args.rows, args.cols)
     grid = FieldGrid(rows, cols, args.plot_size)
     return MODELS[args.model](grid, n_classes=args.classes)
@@ -219,6 +221,75 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    import time
+
+    from .experiments import run_campaign, write_report
+    from .mission import get_cost_model
+    from .strategies import STRATEGIES
+
+    strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    for s in strategies:
+        if s not in STRATEGIES:
+            raise InputError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
+    models = [m.strip() for m in args.model.split(",") if m.strip()]
+    for m in models:
+        if m not in MODELS:
+            raise InputError(f"unknown model {m!r}; choose from {', '.join(MODELS)}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fields = {}
+    if args.truth is not None:
+        if len(models) != 1:
+            raise InputError("--truth gives the fields of one model: name exactly one --model")
+        fields[models[0]] = load_fields(args.truth, args.classes).astype(np.int64)
+    else:
+        for i, m in enumerate(models):
+            model = MODELS[m](FieldGrid(args.rows, args.cols, args.plot_size), n_classes=args.classes)
+            fields[m] = model.sample(args.count, seed=args.seed + 7919 * i).astype(np.int64)
+            np.save(out / f"fields-{m}.npy", fields[m].astype(np.int8))
+    cm = get_cost_model(args.cost_model)
+    budget = cm.default_budget if args.budget is None else args.budget
+    tty = sys.stderr.isatty()
+    state = {"last": 0.0}
+
+    def progress(done: int, total: int, elapsed: float) -> None:
+        now = time.monotonic()
+        if done < total and now - state["last"] < (0.5 if tty else 10.0):
+            return
+        state["last"] = now
+        fresh = max(done - progress.start, 0)  # type: ignore[attr-defined]
+        eta = elapsed / fresh * (total - done) if fresh else float("nan")
+        bar = "#" * int(30 * done / max(total, 1))
+        line = (f"campaign [{bar:<30}] {done}/{total} missions, {elapsed:.0f} s elapsed"
+                + (f", ETA {eta:.0f} s" if eta == eta else ""))
+        print(("\r" + line) if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
+
+    progress.start = None  # type: ignore[attr-defined]
+
+    def first(done: int, total: int, elapsed: float) -> None:
+        if progress.start is None:  # type: ignore[attr-defined]
+            progress.start = done  # type: ignore[attr-defined]
+            if done:
+                print(f"campaign: {done} of {total} missions already in {out / 'results.sqlite'}; "
+                      "running the rest", file=sys.stderr)
+        progress(done, total, elapsed)
+
+    t0 = time.perf_counter()
+    store = run_campaign(fields, strategies, out, cost_model=cm.name, budget=budget, seed=args.seed,
+                         plot_size=args.plot_size, n_classes=args.classes, sampling_limit=args.sampling_limit,
+                         workers=args.workers, scheduler=args.scheduler, progress=first)
+    if tty:
+        print(file=sys.stderr)
+    records = store.records()
+    store.close()
+    written = write_report(records, out, strategies=strategies, budget=budget, cost_model=cm.name, fields=fields,
+                           plot_size=args.plot_size, n_classes=args.classes)
+    print(f"{len(records)} missions in {time.perf_counter() - t0:.0f} s; wrote "
+          f"{', '.join(p.name for p in written)} to {out}")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fieldscout", description=__doc__.splitlines()[0])
     parser.add_argument("--log-level", default="WARNING",
@@ -266,6 +337,22 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--resume", metavar="DIR", help="resume the interrupted mission journaled in DIR")
     m.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
     m.set_defaults(func=_cmd_mission, truth_source=None)
+
+    c = sub.add_parser("campaign", help="run strategies on many fields (Dask) and tabulate like the paper")
+    _add_model_args(c)
+    c.set_defaults(model="m1")
+    c.add_argument("--truth", help=".npy of fields (F, rows, cols) for one model (default: sample --count)")
+    c.add_argument("--count", type=_positive_int, default=150, help="fields per model when sampling (150)")
+    c.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    c.add_argument("--strategies", default=",".join(STRATEGIES), help="comma-separated (default: all)")
+    c.add_argument("--cost-model", choices=list(COST_MODELS), default="paper")
+    c.add_argument("--budget", type=_nonneg_float, default=None, help="flight budget (default 4500 m / 60000 J)")
+    c.add_argument("--sampling-limit", type=float, default=0.5, help="stop at this fraction observed (0.5)")
+    c.add_argument("--workers", type=_positive_int, default=None,
+                   help="Dask worker processes (default: one per core; 1 = in this process)")
+    c.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    c.add_argument("--out", default="fieldscout-campaign", help="output folder (default ./fieldscout-campaign)")
+    c.set_defaults(func=_cmd_campaign)
     return parser
 
 
