@@ -77,8 +77,10 @@ def _client(workers: int, scheduler: str | None):
         logging.getLogger(name).setLevel(logging.ERROR)  # the campaign reports its own progress
     if scheduler:
         return Client(scheduler), None
+    # one core per worker: numba's own threads would oversubscribe the cores the workers share
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address=None, silence_logs=logging.ERROR,
+                           env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
     return Client(cluster), cluster
 
 

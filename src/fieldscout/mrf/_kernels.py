@@ -72,6 +72,80 @@ def _update_plot(r, c, phi, src, dst, sendm, damping, cav):
     return worst
 
 
+@njit(cache=True, nogil=True, fastmath=True)
+def _update_plot4(r, c, phi, src, dst, sendm, damping):
+    """:func:`_update_plot` unrolled for K = 4 (the paper's classes): same arithmetic, in
+    registers; about twice as fast."""
+    rows, cols, _ = phi.shape
+    p0 = phi[r, c, 0]
+    p1 = phi[r, c, 1]
+    p2 = phi[r, c, 2]
+    p3 = phi[r, c, 3]
+    # products of the incoming messages leaving one side out, by pairs
+    a0, a1, a2, a3 = src[0, r, c, 0], src[0, r, c, 1], src[0, r, c, 2], src[0, r, c, 3]
+    b0, b1, b2, b3 = src[1, r, c, 0], src[1, r, c, 1], src[1, r, c, 2], src[1, r, c, 3]
+    u0, u1, u2, u3 = src[2, r, c, 0], src[2, r, c, 1], src[2, r, c, 2], src[2, r, c, 3]
+    d0, d1, d2, d3 = src[3, r, c, 0], src[3, r, c, 1], src[3, r, c, 2], src[3, r, c, 3]
+    h0, h1, h2, h3 = p0 * a0 * b0, p1 * a1 * b1, p2 * a2 * b2, p3 * a3 * b3  # phi * left * right
+    v0, v1, v2, v3 = p0 * u0 * d0, p1 * u1 * d1, p2 * u2 * d2, p3 * u3 * d3  # phi * up * down
+    worst = 0.0
+    for side in range(4):
+        rr = r + _SIDE_DR[side]
+        cc = c + _SIDE_DC[side]
+        if rr < 0 or rr >= rows or cc < 0 or cc >= cols:
+            continue
+        if side == 0:  # to the right: all but the right message
+            x0, x1, x2, x3 = v0 * a0, v1 * a1, v2 * a2, v3 * a3
+        elif side == 1:
+            x0, x1, x2, x3 = v0 * b0, v1 * b1, v2 * b2, v3 * b3
+        elif side == 2:  # downwards: all but the one from below
+            x0, x1, x2, x3 = h0 * u0, h1 * u1, h2 * u2, h3 * u3
+        else:
+            x0, x1, x2, x3 = h0 * d0, h1 * d1, h2 * d2, h3 * d3
+        m = max(max(x0, x1), max(x2, x3))
+        if m > 0.0:
+            inv = 1.0 / m
+            x0 *= inv
+            x1 *= inv
+            x2 *= inv
+            x3 *= inv
+        y0 = x0 * sendm[side, 0, 0] + x1 * sendm[side, 1, 0] + x2 * sendm[side, 2, 0] + x3 * sendm[side, 3, 0]
+        y1 = x0 * sendm[side, 0, 1] + x1 * sendm[side, 1, 1] + x2 * sendm[side, 2, 1] + x3 * sendm[side, 3, 1]
+        y2 = x0 * sendm[side, 0, 2] + x1 * sendm[side, 1, 2] + x2 * sendm[side, 2, 2] + x3 * sendm[side, 3, 2]
+        y3 = x0 * sendm[side, 0, 3] + x1 * sendm[side, 1, 3] + x2 * sendm[side, 2, 3] + x3 * sendm[side, 3, 3]
+        t = y0 + y1 + y2 + y3
+        if t > 0.0:
+            inv = 1.0 / t
+            y0 *= inv
+            y1 *= inv
+            y2 *= inv
+            y3 *= inv
+        else:
+            y0 = y1 = y2 = y3 = 0.25
+        arrive = _SIDE_ARRIVE[side]
+        o0, o1, o2, o3 = dst[arrive, rr, cc, 0], dst[arrive, rr, cc, 1], dst[arrive, rr, cc, 2], dst[arrive, rr, cc, 3]
+        if damping > 0.0:
+            y0 = (1.0 - damping) * y0 + damping * o0
+            y1 = (1.0 - damping) * y1 + damping * o1
+            y2 = (1.0 - damping) * y2 + damping * o2
+            y3 = (1.0 - damping) * y3 + damping * o3
+        diff = max(max(abs(y0 - o0), abs(y1 - o1)), max(abs(y2 - o2), abs(y3 - o3)))
+        if diff > worst:
+            worst = diff
+        dst[arrive, rr, cc, 0] = y0
+        dst[arrive, rr, cc, 1] = y1
+        dst[arrive, rr, cc, 2] = y2
+        dst[arrive, rr, cc, 3] = y3
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def _update(r, c, phi, src, dst, sendm, damping, cav):
+    if phi.shape[2] == 4:
+        return _update_plot4(r, c, phi, src, dst, sendm, damping)
+    return _update_plot(r, c, phi, src, dst, sendm, damping, cav)
+
+
 @njit(cache=True, nogil=True)
 def run_loopy_bp(phi, msgs, sendm, tol, max_iters, damping, sequential, residuals):
     """Iterate until the largest message change is below ``tol`` or ``max_iters`` sweeps.
@@ -93,7 +167,7 @@ def run_loopy_bp(phi, msgs, sendm, tol, max_iters, damping, sequential, residual
             p = t if forward else rows * cols - 1 - t
             r = p // cols
             c = p - r * cols
-            w = _update_plot(r, c, phi, src, msgs, sendm, damping, cav)
+            w = _update(r, c, phi, src, msgs, sendm, damping, cav)
             if w > worst:
                 worst = w
         residuals[it] = worst
@@ -144,7 +218,7 @@ def run_from_plot(phi, msgs, sendm, r, c, tol, max_sweeps):
             q = t if it % 2 == 0 else count - 1 - t
             pr = b_r0 + q // h
             pc = b_c0 + q % h
-            w = _update_plot(pr, pc, phi, msgs, msgs, sendm, 0.0, cav)
+            w = _update(pr, pc, phi, msgs, msgs, sendm, 0.0, cav)
             if w > tol:  # some neighbour's incoming message moved: it must resend
                 n_r0 = min(n_r0, pr - 1)
                 n_r1 = max(n_r1, pr + 2)
