@@ -48,21 +48,34 @@ def _options(task: NavigationTask, goals: list[int]) -> NDArray[np.int64]:
     return np.array(sorted(common), dtype=np.int64)
 
 
+def _cover_matrix(task: NavigationTask, plots: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """``cover[i, j]``: observing ``plots[i]`` covers goal j."""
+    goals = np.asarray(task.goals, dtype=np.int64)
+    reach = 0.0 if task.coverage == "self" else task.grid.plot_size_m
+    return task.grid.distance_m(plots[:, None], goals[None, :], "manhattan") <= reach + 1e-9
+
+
 def initial_sites(task: NavigationTask) -> list[Site]:
     """Greedy set cover of the goals by candidate plots (each goal's own plot under ``self``)."""
     goals = list(task.goals)
     if task.coverage == "self":
         return [Site(g, [g], np.array([g], dtype=np.int64)) for g in goals]
-    uncovered = set(goals)
-    cand = sorted({int(p) for g in goals for p in task.candidates(g)})
-    covers = {p: set(task.covers(p).tolist()) for p in cand}
+    cand = np.array(sorted({int(p) for g in goals for p in task.candidates(g)}), dtype=np.int64)
+    cover = _cover_matrix(task, cand)
+    is_goal = np.isin(cand, goals)
+    uncovered = np.ones(len(goals), dtype=bool)
+    counts = cover.sum(axis=1)
     sites = []
-    while uncovered:
-        # most goals first; among equals prefer a goal's own plot (the paper's choice)
-        p = max(cand, key=lambda q: (len(covers[q] & uncovered), q in uncovered, -q))
-        mine = sorted(covers[p] & uncovered)
-        uncovered -= set(mine)
-        sites.append(Site(p, mine, _options(task, mine)))
+    while uncovered.any():
+        # most goals first; among equals prefer a goal's own plot (the paper's choice), then the lowest index
+        key = counts * 4 + is_goal * 2
+        best = np.flatnonzero(key == key.max())[0]
+        mine = np.flatnonzero(cover[best] & uncovered)
+        uncovered[mine] = False
+        counts -= cover[:, mine].sum(axis=1)
+        gl = [goals[j] for j in mine]
+        sites.append(Site(int(cand[best]), gl, _options(task, gl)))
+        is_goal = is_goal & (np.arange(len(cand)) != best)
     return sites
 
 
@@ -178,25 +191,24 @@ def place_sites(task: NavigationTask, sites: list[Site]) -> list[Site]:
 
 def drop_redundant(task: NavigationTask, sites: list[Site]) -> list[Site]:
     """Remove sites whose goals are all covered by the other sites where they now stand."""
-    if task.coverage == "self":
+    if task.coverage == "self" or len(sites) < 2:
         return sites
-    changed = True
-    while changed:
-        changed = False
-        for i, s in enumerate(sites):
-            others = [o.plot for j, o in enumerate(sites) if j != i]
-            if set(s.goals) <= task.covered_by(others):
-                for goal in s.goals:  # hand each goal to a site that covers it
-                    for o in sites:
-                        if o is not s and goal in set(task.covers(o.plot).tolist()):
-                            o.goals.append(goal)
-                            # o.plot covers all its goals, so the intersection keeps it
-                            o.options = _options(task, o.goals)
-                            break
-                sites = sites[:i] + sites[i + 1 :]
-                changed = True
-                break
-    return sites
+    gidx = {g: j for j, g in enumerate(task.goals)}
+    cover = _cover_matrix(task, np.array([s.plot for s in sites], dtype=np.int64))
+    count = cover.sum(axis=0)  # sites covering each goal
+    alive = np.ones(len(sites), dtype=bool)
+    for i, s in enumerate(sites):
+        mine = [gidx[g] for g in s.goals]
+        if np.all(count[mine] - cover[i, mine] >= 1):  # every goal of s has another site
+            alive[i] = False
+            count -= cover[i]
+            for g in s.goals:  # hand each goal to a live site that covers it
+                k = next(k for k in np.flatnonzero(alive & cover[:, gidx[g]]))
+                o = sites[k]
+                o.goals.append(g)
+                # o.plot covers all its goals, so the intersection keeps it
+                o.options = _options(task, o.goals)
+    return [s for s, keep in zip(sites, alive, strict=True) if keep]
 
 
 def _route_cost(task: NavigationTask, sites: list[Site]) -> float:
