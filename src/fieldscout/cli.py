@@ -290,6 +290,25 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_import_table(args: argparse.Namespace) -> int:
+    from .fields import from_table
+
+    thresholds = None
+    if args.thresholds:
+        try:
+            thresholds = [float(x) for x in args.thresholds.split(",")]
+        except ValueError:
+            raise InputError(f"--thresholds must be comma-separated numbers, got {args.thresholds!r}") from None
+    truth = from_table(args.table, row_col=(args.row, args.col), value=args.value, classes=args.classes,
+                       thresholds=thresholds)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.save(out, truth[None])
+    freq = np.bincount(truth.ravel(), minlength=args.classes) / truth.size
+    print(f"wrote a {truth.shape[0]} x {truth.shape[1]} field to {out}; class frequencies {np.round(freq, 3).tolist()}")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fieldscout", description=__doc__.splitlines()[0])
     parser.add_argument("--log-level", default="WARNING",
@@ -353,6 +372,16 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     c.add_argument("--out", default="fieldscout-campaign", help="output folder (default ./fieldscout-campaign)")
     c.set_defaults(func=_cmd_campaign)
+
+    t = sub.add_parser("import-table", help="turn a quadrat survey table (CSV/TSV) into a truth field .npy")
+    t.add_argument("table", help="CSV or TSV with a header line")
+    t.add_argument("--row", default="row", help="row column (default 'row')")
+    t.add_argument("--col", default="col", help="column column (default 'col')")
+    t.add_argument("--value", default="count", help="count or cover column (default 'count')")
+    t.add_argument("--classes", type=_positive_int, default=4, help="abundance classes K (default 4)")
+    t.add_argument("--thresholds", default=None, help="K-1 ascending cut points, comma-separated (default: quantiles)")
+    t.add_argument("--out", default="field.npy", help="output .npy, shape (1, rows, cols) (default field.npy)")
+    t.set_defaults(func=_cmd_import_table)
     return parser
 
 
