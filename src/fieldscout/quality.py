@@ -178,7 +178,7 @@ def expected_gain(
     if candidates is not None:
         todo[:] = False
         todo[grid.check_plots(np.atleast_1d(candidates), "candidate plot")] = True
-    todo &= ~posterior.observed_mask
+    todo &= ~posterior.observed_mask & posterior.model.mask
     plots = np.flatnonzero(todo)
     gains = np.full(grid.n_plots, np.nan)
     if plots.size == 0:

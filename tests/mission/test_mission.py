@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 import fieldscout as fs
@@ -125,3 +126,16 @@ def test_cost_models():
     assert get_cost_model("paper").metric == "manhattan"
     e = get_cost_model("energy")
     assert e.return_to_launch and e.budget_unit == "J" and e.energy(10.0, 1) == 290.0 + 700.0
+
+
+def test_mission_on_a_masked_field_never_targets_outside():
+    grid = fs.FieldGrid(8, 10)
+    rr, cc = np.indices(grid.shape)
+    mask = ((rr - 3.5) ** 2 / 16 + (cc - 4.5) ** 2 / 25 <= 1.0).ravel()  # an elliptic field
+    model = fs.mrf.m1(grid, mask=mask)
+    truth = model.sample(1, seed=3)[0]
+    for name in STRATEGIES:
+        res = run_mission(truth, model, name, "paper", budget=400.0)
+        assert all(mask[p] for p in res.path), name
+        assert res.summary["observations"] <= int(0.5 * mask.sum())
+        assert res.summary["ces"] == pytest.approx(fs.ces(res.estimate, truth, mask))

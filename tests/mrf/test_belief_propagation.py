@@ -146,3 +146,23 @@ def test_bad_options_and_contradictions():
     forbid = from_potentials(fs.FieldGrid(1, 2), np.array([[0.0, -np.inf], [-np.inf, 0.0]]))
     with pytest.raises(ValueError, match="zero probability"):
         forbid.posterior({0: 0, 1: 1})
+
+
+@pytest.mark.parametrize("make", [fs.mrf.m1, fs.mrf.m2])
+def test_masked_plots_are_absent(make):
+    """A field whose last column is outside the boundary infers exactly like the smaller grid."""
+    big, small = fs.FieldGrid(4, 5), fs.FieldGrid(4, 4)
+    mask = np.ones((4, 5), dtype=bool)
+    mask[:, 4] = False
+    masked = make(big, mask=mask.ravel())
+    obs_big = {big.index(0, 1): 2, big.index(3, 3): 0}
+    obs_small = {small.index(0, 1): 2, small.index(3, 3): 0}
+    a = masked.posterior(obs_big, tol=1e-10).marginals.reshape(4, 5, 4)[:, :4].reshape(-1, 4)
+    b = make(small).posterior(obs_small, tol=1e-10).marginals
+    assert np.abs(a - b).max() < 1e-9
+    with pytest.raises(ValueError, match="outside the field"):
+        masked.posterior({big.index(1, 4): 1})
+    gains = fs.expected_gain(masked.posterior(obs_big))
+    assert np.all(np.isnan(gains.reshape(4, 5)[:, 4]))
+    fields = masked.sample(3, seed=1, sweeps=10)
+    assert np.all(fields[:, :, 4] == 0)

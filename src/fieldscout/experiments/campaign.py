@@ -62,8 +62,8 @@ def run_one(spec: MissionSpec) -> dict[str, Any]:
         "distance_m": [0.0] + [r["distance_m"] for r in res.trace],
         "energy_j": [0.0] + [r["energy_j"] for r in res.trace],
         "replans": [0] + [r["replans"] for r in res.trace],
-        "ces": [ces(prior, spec.truth)] + [r["ces"] for r in res.trace],
-        "eps_per_plot": [eps_per_plot(prior, spec.truth)] + [r["eps_per_plot"] for r in res.trace],
+        "ces": [ces(prior, spec.truth, model.mask)] + [r["ces"] for r in res.trace],
+        "eps_per_plot": [eps_per_plot(prior, spec.truth, model.mask)] + [r["eps_per_plot"] for r in res.trace],
     }
     return {"strategy": spec.strategy, "model": spec.model, "field": spec.field, "summary": res.summary,
             "curve": curve, "path": res.path, "launch": res.launch, "n_plots": grid.n_plots}

@@ -143,7 +143,12 @@ def run_mission(
         raise InputError(f"budget must be a non-negative number, got {budget!r}")
     if not 0 < sampling_limit <= 1:
         raise InputError(f"sampling_limit must lie in (0, 1], got {sampling_limit!r}")
-    launch = default_launch(*grid.shape) if launch is None else int(grid.check_plots(launch, "launch plot"))
+    if launch is None:
+        launch = default_launch(*grid.shape)
+        if not model.mask[launch]:  # the corner is outside the field: take the nearest plot inside
+            inside_plots = np.flatnonzero(model.mask)
+            launch = int(inside_plots[np.argmin(grid.distance_m(launch, inside_plots, "euclidean"))])
+    launch = int(grid.check_plots(launch, "launch plot"))
     if sensor is None:
         if t_true is None:
             raise InputError("a simulated mission needs the truth field (or pass a sensor)")
@@ -152,7 +157,8 @@ def run_mission(
         vehicle = SimulatedUAV(grid, cm, float(budget), launch)
     strat = make_strategy(strategy, **(strategy_options or {}))
     rng = np.random.default_rng(seed)
-    max_obs = int(np.floor(sampling_limit * grid.n_plots + 1e-9))
+    inside = model.mask
+    max_obs = int(np.floor(sampling_limit * int(inside.sum()) + 1e-9))
     posterior = model.posterior()
     view = MissionView(grid, model, posterior, vehicle.position, launch, vehicle.remaining_budget, cm, max_obs, rng)
     jr = Journal(journal, header or {}, resume=bool(replay)) if journal is not None else None
@@ -228,8 +234,8 @@ def run_mission(
                        "ces": None, "eps_per_plot": None, "compute_s": round(compute, 6)}
                 if t_true is not None:
                     est = new_post.map()
-                    row["ces"] = round(ces(est, t_true), 6)
-                    row["eps_per_plot"] = round(eps_per_plot(est, t_true), 6)
+                    row["ces"] = round(ces(est, t_true, inside), 6)
+                    row["eps_per_plot"] = round(eps_per_plot(est, t_true, inside), 6)
                 trace.append(row)
                 if jr is not None and not in_replay:
                     jr.append({"type": "observation", "step": step, "plot": plot, "observed": seen,
@@ -267,8 +273,8 @@ def run_mission(
         if cm.return_to_launch else 0.0,
         "energy_j": round(vehicle.energy_j, 6),
         "replans": strat.replans,
-        "ces": round(ces(estimate, t_true), 6) if t_true is not None else None,
-        "eps_per_plot": round(eps_per_plot(estimate, t_true), 6) if t_true is not None else None,
+        "ces": round(ces(estimate, t_true, inside), 6) if t_true is not None else None,
+        "eps_per_plot": round(eps_per_plot(estimate, t_true, inside), 6) if t_true is not None else None,
         "utility": round(view.posterior.utility(), 6),
         "compute_s": round(float(np.sum(decisions)), 6),
         "wall_s": round(time.perf_counter() - t_mission, 6),

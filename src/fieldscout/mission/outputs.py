@@ -35,7 +35,8 @@ def write_mission_outputs(result: MissionResult, out: Path) -> list[Path]:
     score = f"CES {s['ces']:.2f}, eps/N {s['eps_per_plot']:.2f}" if s["ces"] is not None else ""
     written.append(plot_class_map(result.estimate, grid, k, out / "map.png",
                                   f"estimated map (MPM) - {score}"))
-    written.append(plot_scalar_map(1 - result.posterior.max_marginals(), grid, out / "uncertainty.png",
+    uncertainty = np.where(model.mask, 1 - result.posterior.max_marginals(), np.nan)
+    written.append(plot_scalar_map(uncertainty, grid, out / "uncertainty.png",
                                    "uncertainty: 1 - max marginal", "1 - max_k P(x_i = k | observations)",
                                    vmin=0.0, vmax=1 - 1 / k))
     background = result.truth if result.truth is not None else result.estimate

@@ -106,6 +106,9 @@ def _evidence(model: PairwiseMRF, observed: Mapping[int, int],
               likelihoods: Mapping[int, ArrayLike]) -> NDArray[np.float64]:
     k = model.n_classes
     phi = model.unary.copy()
+    outside = [p for p in (*observed, *likelihoods) if not model.mask[p]]
+    if outside:
+        raise InputError(f"plot {outside[0]} lies outside the field and cannot be observed")
     for plot, lik in likelihoods.items():
         v = np.asarray(lik, dtype=np.float64)
         if v.shape != (k,) or np.any(~np.isfinite(v)) or np.any(v < 0) or v.sum() <= 0:
@@ -186,8 +189,9 @@ class Posterior:
         return self.marginals.max(axis=1)
 
     def utility(self) -> float:
-        """Eq. 2: the expected number of correctly classified plots, sum of max-marginals."""
-        return float(self.max_marginals().sum())
+        """Eq. 2: the expected number of correctly classified plots, sum of max-marginals
+        (over the plots inside the field)."""
+        return float(self.max_marginals()[self.model.mask].sum())
 
     def observe(
         self,
@@ -299,9 +303,12 @@ def _converge(phi, start, model, opts):
     return msgs, total, res, converged, damping
 
 
-def beliefs(phi: NDArray, msgs: NDArray) -> NDArray[np.float64]:
-    """Normalised beliefs ``phi * prod(messages)``, shape (rows, cols, K)."""
+def beliefs(phi: NDArray, msgs: NDArray, inside: NDArray | None = None) -> NDArray[np.float64]:
+    """Normalised beliefs ``phi * prod(messages)``, shape (rows, cols, K); plots outside the
+    field (``inside`` False) get uniform beliefs."""
     b = phi * msgs[0] * msgs[1] * msgs[2] * msgs[3]
+    if inside is not None:
+        b[~inside.reshape(b.shape[:2])] = 1.0
     s = b.sum(axis=-1, keepdims=True)
     if np.any(s <= 0) or not np.all(np.isfinite(s)):
         r, c = np.argwhere(~(s[..., 0] > 0))[0]
@@ -310,7 +317,7 @@ def beliefs(phi: NDArray, msgs: NDArray) -> NDArray[np.float64]:
 
 
 def _finish(model, obs, soft, opts, phi, msgs, total, res, converged, damping) -> Posterior:
-    marg = beliefs(phi, msgs).reshape(model.grid.n_plots, model.n_classes)
+    marg = beliefs(phi, msgs, model.mask).reshape(model.grid.n_plots, model.n_classes)
     for a in (marg, msgs, phi):
         a.setflags(write=False)
     return Posterior(model, dict(obs), dict(soft), marg, msgs, phi, total, res, converged, damping, opts)

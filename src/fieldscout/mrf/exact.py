@@ -29,6 +29,8 @@ def exact_marginals(
     """Exact ``P(X_i = k | evidence)``, shape (N, K)."""
     k = model.n_classes
     rows, cols = model.grid.shape
+    if model.is_masked:
+        raise InputError("exact inference supports unmasked grids only")
     obs = normalise_observations(model.grid, k, observed)
     phi = _evidence(model, obs, dict(likelihoods or {})).reshape(rows, cols, k)
     psi_row, psi_step = model.psi_along, model.psi_across

@@ -29,10 +29,17 @@ def conditional_logits(model: PairwiseMRF, x: NDArray[np.int64]) -> NDArray[np.f
     f, rows, cols = x.shape
     logits = np.broadcast_to(model.log_unary.reshape(rows, cols, k), (f, rows, cols, k)).copy()
     # left neighbour a at (r, c-1) contributes log_along[a, :] to (r, c), and so on
-    logits[:, :, 1:] += model.log_along[x[:, :, :-1]]
-    logits[:, :, :-1] += model.log_along.T[x[:, :, 1:]]
-    logits[:, 1:, :] += model.log_across[x[:, :-1, :]]
-    logits[:, :-1, :] += model.log_across.T[x[:, 1:, :]]
+    if not model.is_masked:
+        logits[:, :, 1:] += model.log_along[x[:, :, :-1]]
+        logits[:, :, :-1] += model.log_along.T[x[:, :, 1:]]
+        logits[:, 1:, :] += model.log_across[x[:, :-1, :]]
+        logits[:, :-1, :] += model.log_across.T[x[:, 1:, :]]
+        return logits
+    inside = model.mask.reshape(rows, cols)[None, :, :, None]  # plots outside link to nothing
+    logits[:, :, 1:] += np.where(inside[:, :, :-1], model.log_along[x[:, :, :-1]], 0.0)
+    logits[:, :, :-1] += np.where(inside[:, :, 1:], model.log_along.T[x[:, :, 1:]], 0.0)
+    logits[:, 1:, :] += np.where(inside[:, :-1, :], model.log_across[x[:, :-1, :]], 0.0)
+    logits[:, :-1, :] += np.where(inside[:, 1:, :], model.log_across.T[x[:, 1:, :]], 0.0)
     return logits
 
 
@@ -64,4 +71,5 @@ def gibbs_sample(
             # Gumbel-max draws a class with probability softmax(logits)
             g = rng.gumbel(size=logits.shape)
             x[:, mask] = np.argmax(logits + g, axis=-1)
+    x[:, ~model.mask.reshape(rows, cols)] = 0  # outside the field: no weeds to speak of
     return x.astype(np.int8)

@@ -47,6 +47,10 @@ class PairwiseMRF:
         Order-1 log-potentials per plot (zeros in the paper's models).
     name : str
         A short label for tables and figures.
+    mask : ndarray of bool, shape (N,)
+        Plots inside the field (a field boundary laid over the grid's bounding box). Plots
+        outside take no part in the model: no potentials link them, they are never observed,
+        never targets, and no metric counts them. Default: every plot.
     """
 
     grid: FieldGrid
@@ -56,6 +60,7 @@ class PairwiseMRF:
     log_unary: NDArray[np.float64]
     name: str = "user"
     params: Mapping[str, float] = field(default_factory=dict)
+    mask: NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         k = self.n_classes
@@ -81,6 +86,25 @@ class PairwiseMRF:
             raise InputError("log_unary must be finite or -inf, with one allowed class per plot")
         object.__setattr__(self, "log_unary", _readonly(u))
         object.__setattr__(self, "params", dict(self.params))
+        m = np.ones(n, dtype=bool) if self.mask is None else np.asarray(self.mask, dtype=bool).ravel()
+        if m.shape != (n,):
+            raise InputError(f"mask must have {n} entries (one per plot), got {np.asarray(self.mask).shape}")
+        if not m.any():
+            raise InputError("mask leaves no plot inside the field")
+        m = m.copy()
+        m.setflags(write=False)
+        object.__setattr__(self, "mask", m)
+
+    @property
+    def is_masked(self) -> bool:
+        """Whether some plots lie outside the field."""
+        return not bool(self.mask.all())
+
+    def with_mask(self, mask: ArrayLike) -> PairwiseMRF:
+        """The same model restricted to the plots where ``mask`` is True."""
+        import dataclasses
+
+        return dataclasses.replace(self, mask=np.asarray(mask, dtype=bool).ravel())
 
     # --------------------------------------------------------------- potentials
     @property
@@ -95,9 +119,15 @@ class PairwiseMRF:
 
     @property
     def unary(self) -> NDArray[np.float64]:
-        """``exp(log_unary)`` per plot, each row scaled to a largest entry of 1, shape (N, K)."""
+        """``exp(log_unary)`` per plot, each row scaled to a largest entry of 1, shape (N, K).
+
+        Rows of plots outside the field are zero: such a plot sends only uniform messages in
+        BP, which is the same as its absence.
+        """
         u = self.log_unary
-        return np.exp(u - u.max(axis=1, keepdims=True))
+        out = np.exp(u - u.max(axis=1, keepdims=True))
+        out[~self.mask] = 0.0
+        return out
 
     def log_score(self, fields: ArrayLike) -> NDArray[np.float64]:
         """Unnormalised log-probability of each field in ``fields`` (shape ``(..., rows, cols)``)."""
@@ -164,7 +194,7 @@ def _check_beta(name: str, value: float) -> float:
     return float(value)
 
 
-def m1(grid: FieldGrid, n_classes: int = 4, beta: float = 2.0) -> PairwiseMRF:
+def m1(grid: FieldGrid, n_classes: int = 4, beta: float = 2.0, mask: ArrayLike | None = None) -> PairwiseMRF:
     """The paper's isotropic model M1: ``log f_ij(xi, xj) = beta * (1 - |xi - xj| / K)``.
 
     Examples
@@ -175,10 +205,11 @@ def m1(grid: FieldGrid, n_classes: int = 4, beta: float = 2.0) -> PairwiseMRF:
     """
     beta = _check_beta("beta", beta)
     pot = _distance_potential(n_classes, beta)
-    return PairwiseMRF(grid, n_classes, pot, pot, np.zeros(n_classes), "m1", {"beta": beta})
+    return PairwiseMRF(grid, n_classes, pot, pot, np.zeros(n_classes), "m1", {"beta": beta}, mask)
 
 
-def m2(grid: FieldGrid, n_classes: int = 4, beta_t: float = 4.0, beta_o: float = 1.0) -> PairwiseMRF:
+def m2(grid: FieldGrid, n_classes: int = 4, beta_t: float = 4.0, beta_o: float = 1.0,
+       mask: ArrayLike | None = None) -> PairwiseMRF:
     """The paper's anisotropic model M2: ``beta_t`` along rows (tillage), ``beta_o`` across rows."""
     beta_t = _check_beta("beta_t", beta_t)
     beta_o = _check_beta("beta_o", beta_o)
@@ -190,6 +221,7 @@ def m2(grid: FieldGrid, n_classes: int = 4, beta_t: float = 4.0, beta_o: float =
         np.zeros(n_classes),
         "m2",
         {"beta_t": beta_t, "beta_o": beta_o},
+        mask,
     )
 
 
@@ -199,6 +231,7 @@ def from_potentials(
     log_across: ArrayLike | None = None,
     log_unary: ArrayLike | None = None,
     name: str = "user",
+    mask: ArrayLike | None = None,
 ) -> PairwiseMRF:
     """A model from user log-potentials.
 
@@ -217,4 +250,4 @@ def from_potentials(
     k = along.shape[0]
     across = along if log_across is None else np.asarray(log_across, dtype=np.float64)
     unary = np.zeros(k) if log_unary is None else np.asarray(log_unary, dtype=np.float64)
-    return PairwiseMRF(grid, k, along, across, unary, name)
+    return PairwiseMRF(grid, k, along, across, unary, name, {}, mask)

@@ -68,7 +68,7 @@ class MissionView:
         need = cm.budget_per_m * leg + cm.budget_per_observation
         if cm.return_to_launch:
             need = need + cm.budget_per_m * g.distance_m(plots, self.launch, cm.metric)
-        return need <= self.remaining_budget + 1e-9
+        return (need <= self.remaining_budget + 1e-9) & self.model.mask
 
     def navigation_task(self, goals: list[int], values: list[float] | None = None,
                         coverage: str = "neighbours") -> NavigationTask:

@@ -75,7 +75,7 @@ class Replanning:
         return max(self.episodes - 1, 0)
 
     def _goals(self, view: MissionView, gains: np.ndarray) -> tuple[list[int], list[float]]:
-        n = self.n_goals or max(1, round(0.05 * view.grid.n_plots))
+        n = self.n_goals or max(1, round(0.05 * int(view.model.mask.sum())))
         n = min(n, view.left_to_observe)
         ok = np.isfinite(gains) & (gains > 1e-9)
         observed = view.observed_mask()

@@ -79,8 +79,9 @@ class Lattice:
         rows, cols = view.grid.shape
         start_row = view.grid.rowcol(view.position)[0]
         names = list(LATTICES) if self.design == "auto" else [self.design]
+        inside = view.model.mask
         for name in names:
-            plots = lattice_plots(rows, cols, name, start_row)
+            plots = [p for p in lattice_plots(rows, cols, name, start_row) if inside[p]]
             # a design a little over the sampling limit is flown to the limit (a checkerboard
             # of an odd field has one plot more than half)
             if len(plots) <= 1.1 * view.left_to_observe:
@@ -90,7 +91,7 @@ class Lattice:
                     return plots
         # nothing fits whole: fly the sparsest design as far as the budget goes
         self.chosen = names[-1]
-        return lattice_plots(rows, cols, names[-1], start_row)[: view.left_to_observe]
+        return [p for p in lattice_plots(rows, cols, names[-1], start_row) if inside[p]][: view.left_to_observe]
 
     def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
         return False
@@ -112,7 +113,7 @@ class RandomDesign:
         if self._done or view.left_to_observe <= 0:
             return []
         self._done = True
-        free = np.flatnonzero(~view.observed_mask())
+        free = np.flatnonzero(~view.observed_mask() & view.model.mask)
         picks = view.rng.permutation(free)[: view.left_to_observe]
         task = view.navigation_task(picks.tolist(), coverage="self")
         return list(plan_route(task).observations)
