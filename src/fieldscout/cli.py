@@ -54,12 +54,22 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot-size", type=float, default=3.0, help="plot side in metres (default 3)")
 
 
-def build_model(args: argparse.Namespace, shape: tuple[int, int] | None = None) -> PairwiseMRF:
+def build_model(args: argparse.Namespace, shape: tuple[int, int] | None = None, geofield=None) -> PairwiseMRF:
     if args.model not in MODELS:
         raise InputError(f"unknown model {args.model!r}; choose from {', '.join(MODELS)}")
+    if geofield is not None:
+        return MODELS[args.model](geofield.grid, n_classes=args.classes, mask=geofield.mask)
     rows, cols = shape if shape is not None else (args.rows, args.cols)
     grid = FieldGrid(rows, cols, args.plot_size)
     return MODELS[args.model](grid, n_classes=args.classes)
+
+
+def _load_geofield(args: argparse.Namespace):
+    if not getattr(args, "field", None):
+        return None
+    from .geo import load_field
+
+    return load_field(args.field, args.plot_size, args.bearing)
 
 
 def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
@@ -153,7 +163,7 @@ def _mission_config(args: argparse.Namespace) -> dict:
         "plot_size": args.plot_size, "strategy": args.strategy, "cost_model": args.cost_model,
         "budget": args.budget, "seed": args.seed, "sampling_limit": args.sampling_limit,
         "n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner,
-        "noise": args.noise, "truth_source": args.truth_source,
+        "noise": args.noise, "truth_source": args.truth_source, "field": args.field, "bearing": args.bearing,
     }
 
 
@@ -170,23 +180,29 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         for key, value in header["config"].items():
             setattr(args, key, value)
         truth = load_fields(out / "truth.npy", args.classes)[0]
-        model = build_model(args, truth.shape)
+        geofield = _load_geofield(args)
+        model = build_model(args, truth.shape, geofield)
     else:
         out = Path(args.out)
         journal_path = out / "journal.jsonl"
         if journal_path.exists() and not (out / "summary.json").exists() and not args.force:
             raise InputError(f"{out} holds an unfinished mission: resume it with --resume {out}, "
                              "or pass --force to start over")
+        geofield = _load_geofield(args)
+        if geofield is not None:
+            args.rows, args.cols = geofield.grid.shape
         if args.truth is not None:
             fields = load_fields(args.truth, args.classes)
             if not 0 <= args.index < len(fields):
                 raise InputError(f"--index {args.index} is outside 0..{len(fields) - 1} for {args.truth}")
             truth = fields[args.index].astype(np.int64)
+            if geofield is not None and truth.shape != geofield.grid.shape:
+                raise InputError(f"--truth fields are {truth.shape} but the field's grid is {geofield.grid.shape}")
             args.rows, args.cols = truth.shape
             args.truth_source = f"{args.truth}[{args.index}]"
         else:
             args.truth_source = f"sampled from {args.model} with seed {args.seed}"
-        model = build_model(args, (args.rows, args.cols))
+        model = build_model(args, (args.rows, args.cols), geofield)
         if args.truth is None:
             truth = model.sample(1, seed=args.seed)[0].astype(np.int64)
         out.mkdir(parents=True, exist_ok=True)
@@ -214,6 +230,14 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     written = write_mission_outputs(result, out)
+    if geofield is not None:
+        from .geo import write_geojson, write_geotiff, write_qgc_plan, write_wpl
+
+        written += [write_geotiff(result.posterior, geofield, out / "map.tif"),
+                    write_geojson(result.posterior, geofield, out / "map.geojson"),
+                    write_qgc_plan(geofield, result.launch, result.path, out / "mission.plan",
+                                   cruise_speed=cm.cruise_speed_m_s),
+                    write_wpl(geofield, result.launch, result.path, out / "mission.waypoints")]
     s = result.summary
     print(json.dumps({k: s[k] for k in ("strategy", "observations", "distance_m", "replans", "ces",
                                         "eps_per_plot", "compute_s", "stop_reason")}))
@@ -353,6 +377,10 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--noise", type=float, default=0.0,
                    help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
     m.add_argument("--out", default="fieldscout-out", help="output folder (default ./fieldscout-out)")
+    m.add_argument("--field", help="field boundary (GeoJSON, KML or .shp): fly a real field's grid; also writes "
+                   "map.tif, map.geojson, mission.plan and mission.waypoints")
+    m.add_argument("--bearing", type=float, default=None,
+                   help="with --field: tillage direction, degrees from north (default: the longest edge)")
     m.add_argument("--resume", metavar="DIR", help="resume the interrupted mission journaled in DIR")
     m.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
     m.set_defaults(func=_cmd_mission, truth_source=None)

@@ -29,9 +29,12 @@ def _extent(grid: FieldGrid) -> list[float]:
     return [0, grid.cols * grid.plot_size_m, grid.rows * grid.plot_size_m, 0]
 
 
-def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int):
+def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int, mask: ArrayLike | None = None):
     cmap, norm = _class_cmap(n_classes)
-    img = ax.imshow(np.asarray(classes).reshape(grid.shape), cmap=cmap, norm=norm,
+    data = np.asarray(classes).reshape(grid.shape)
+    if mask is not None:  # plots outside the field stay blank
+        data = np.ma.masked_where(~np.asarray(mask, dtype=bool).reshape(grid.shape), data)
+    img = ax.imshow(data, cmap=cmap, norm=norm,
                     extent=_extent(grid), interpolation="nearest")
     cb = plt.colorbar(img, ax=ax, ticks=range(n_classes), fraction=0.046, pad=0.04)
     cb.ax.set_yticklabels([f"class {k + 1}" for k in range(n_classes)])  # people count from 1
@@ -41,10 +44,10 @@ def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int):
 
 
 def plot_class_map(classes: ArrayLike, grid: FieldGrid, n_classes: int, path: str | Path,
-                   title: str = "") -> Path:
+                   title: str = "", mask: ArrayLike | None = None) -> Path:
     """Draw a map of abundance classes (0..K-1, shown as "class 1..K") to ``path``."""
     fig, ax = plt.subplots(figsize=(7, 5))
-    _draw_classes(ax, grid, classes, n_classes)
+    _draw_classes(ax, grid, classes, n_classes, mask)
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -70,11 +73,11 @@ def plot_scalar_map(values: ArrayLike, grid: FieldGrid, path: str | Path, title:
 
 def plot_path(classes: ArrayLike, grid: FieldGrid, n_classes: int, start: int,
               observed: Sequence[int], path: str | Path, title: str = "",
-              waypoints: Sequence[int] | None = None) -> Path:
+              waypoints: Sequence[int] | None = None, mask: ArrayLike | None = None) -> Path:
     """The flown route over a class map, like the paper's Fig. 5: the square is the start,
     circles the observations, the stroke darkening as the mission advances."""
     fig, ax = plt.subplots(figsize=(7, 5))
-    _draw_classes(ax, grid, classes, n_classes)
+    _draw_classes(ax, grid, classes, n_classes, mask)
     route = [start, *(waypoints if waypoints is not None else observed)]
     xy = grid.centres_m(route)
     n = len(xy) - 1

@@ -31,17 +31,18 @@ def write_mission_outputs(result: MissionResult, out: Path) -> list[Path]:
     s = result.summary
     title = f"{s['strategy']} on {s['model'].upper()}, {s['cost_model']} cost model"
     if result.truth is not None:
-        written.append(plot_class_map(result.truth, grid, k, out / "truth.png", "truth"))
+        written.append(plot_class_map(result.truth, grid, k, out / "truth.png", "truth", mask=model.mask))
     score = f"CES {s['ces']:.2f}, eps/N {s['eps_per_plot']:.2f}" if s["ces"] is not None else ""
     written.append(plot_class_map(result.estimate, grid, k, out / "map.png",
-                                  f"estimated map (MPM) - {score}"))
+                                  f"estimated map (MPM) - {score}", mask=model.mask))
     uncertainty = np.where(model.mask, 1 - result.posterior.max_marginals(), np.nan)
     written.append(plot_scalar_map(uncertainty, grid, out / "uncertainty.png",
                                    "uncertainty: 1 - max marginal", "1 - max_k P(x_i = k | observations)",
                                    vmin=0.0, vmax=1 - 1 / k))
     background = result.truth if result.truth is not None else result.estimate
     written.append(plot_path(background, grid, k, result.launch, result.path, out / "path.png",
-                             f"{title}: {s['observations']} observations, {s['distance_m']:.0f} m"))
+                             f"{title}: {s['observations']} observations, {s['distance_m']:.0f} m",
+                             mask=model.mask))
     summary = {k_: (float(v) if isinstance(v, np.floating) else v) for k_, v in s.items()}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     written.append(out / "summary.json")
