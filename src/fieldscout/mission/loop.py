@@ -177,6 +177,8 @@ def run_mission(
             plan_s = time.perf_counter() - t0
             if not plan:
                 break
+            if len(path) >= len(replayed) and hasattr(vehicle, "follow_plan"):
+                vehicle.follow_plan([p for p in plan if p not in view.posterior.observed])  # a real autopilot
             progressed = False
             for plot in plan:
                 step = len(path)
