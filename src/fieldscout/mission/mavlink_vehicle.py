@@ -188,7 +188,7 @@ class MavlinkVehicle:
                 continue
             cmd, frame, hold, lat, lon, alt = items[seq]
             self.conn.mav.mission_item_int_send(*self.target, seq, frame, cmd, 0, 1, hold, 0.5, 0, float("nan"),
-                                                int(round(lat * 1e7)), int(round(lon * 1e7)), alt,
+                                                round(lat * 1e7), round(lon * 1e7), alt,
                                                 m.MAV_MISSION_TYPE_MISSION)
 
     def _command(self, command: int, p1: float = 0, p2: float = 0) -> None:
