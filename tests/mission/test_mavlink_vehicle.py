@@ -58,7 +58,8 @@ def test_replanning_mission_flies_end_to_end_against_the_emulator(field, tmp_pat
     assert uav.resends >= 1  # the first MISSION_COUNT was dropped and resent
     assert emu.reached >= s["observations"]
     # the distance is measured from the reported positions: close to the straight legs flown
-    straight = sum(float(field.grid.distance_m(a, b, "euclidean")) for a, b in zip([launch, *res.path], res.path, strict=False))
+    stops = [launch, *res.path]
+    straight = sum(float(field.grid.distance_m(a, b, "euclidean")) for a, b in zip(stops[:-1], stops[1:], strict=True))
     assert 0.95 * straight <= uav.distance_m <= 1.05 * straight + 1.0
     assert uav.distance_m <= 400.0 + 1e-6
 
