@@ -6,6 +6,8 @@ import pytest
 pytest.importorskip("pymavlink")
 pytest.importorskip("pyproj")
 
+import itertools
+
 import fieldscout as fs
 from fieldscout.geo import load_field
 from fieldscout.mission import paper_cost_model, read_journal, run_mission
@@ -59,7 +61,7 @@ def test_replanning_mission_flies_end_to_end_against_the_emulator(field, tmp_pat
     assert emu.reached >= s["observations"]
     # the distance is measured from the reported positions: close to the straight legs flown
     stops = [launch, *res.path]
-    straight = sum(float(field.grid.distance_m(a, b, "euclidean")) for a, b in zip(stops[:-1], stops[1:], strict=True))
+    straight = sum(float(field.grid.distance_m(a, b, "euclidean")) for a, b in itertools.pairwise(stops))
     assert 0.95 * straight <= uav.distance_m <= 1.05 * straight + 1.0
     assert uav.distance_m <= 400.0 + 1e-6
 
