@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import FieldscoutError
 from ..geo.field import GeoField
 from .costs import CostModel
-from .vehicle import BudgetExceededError
+from .vehicle import BudgetExceededError, VehicleAccounts
 
 __all__ = ["LinkLostError", "MavlinkVehicle"]
 
@@ -40,7 +40,7 @@ def _metres(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
     return 2 * EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(a)))
 
 
-class MavlinkVehicle:
+class MavlinkVehicle(VehicleAccounts):
     """Fly a real (or emulated) MAVLink autopilot plot by plot.
 
     Parameters
@@ -69,11 +69,8 @@ class MavlinkVehicle:
                  target_component: int = 1):
         from pymavlink import mavutil
 
+        super().__init__(cost_model, budget, launch)
         self.field = field
-        self.cost_model = cost_model
-        self.budget = float(budget)
-        self._launch = int(launch)
-        self._position = self._launch
         self.altitude_m = altitude_m
         self.hold_s = hold_s
         self.timeout_s = timeout_s
@@ -81,9 +78,6 @@ class MavlinkVehicle:
         self.link_timeout_s = link_timeout_s
         self.arrive_timeout_s = arrive_timeout_s
         self.target = (target_system, target_component)
-        self._distance = 0.0
-        self._energy = 0.0
-        self._observations = 0
         self._plan: list[int] = []
         self._last_fix: tuple[float, float] | None = None
         self._last_heard = time.monotonic()
@@ -92,33 +86,6 @@ class MavlinkVehicle:
         self.conn = mavutil.mavlink_connection(connection, source_system=255, source_component=190)
         self._mavlink = mavutil.mavlink
         self._wait(["HEARTBEAT"], self.link_timeout_s)
-
-    # ----------------------------------------------------------- accounting
-    @property
-    def position(self) -> int:
-        return self._position
-
-    @property
-    def launch(self) -> int:
-        return self._launch
-
-    @property
-    def distance_m(self) -> float:
-        return self._distance
-
-    @property
-    def energy_j(self) -> float:
-        return self._energy
-
-    @property
-    def remaining_budget(self) -> float:
-        return self.budget - self.cost_model.budget_use(self._distance, self._observations)
-
-    def restore(self, position: int, distance_m: float, energy_j: float, observations: int) -> None:
-        self._position = int(position)
-        self._distance = float(distance_m)
-        self._energy = float(energy_j)
-        self._observations = int(observations)
 
     # ------------------------------------------------------------ messaging
     def _wait(self, types: Sequence[str], timeout: float):
@@ -229,11 +196,7 @@ class MavlinkVehicle:
         return self._distance - before_d, self._energy - before_e
 
     def hover_for_observation(self) -> float:
-        # the hold is part of the uploaded waypoint; here it is only accounted for
-        self._observations += 1
-        e = self.cost_model.energy_per_observation_j
-        self._energy += e
-        return e
+        return self._charge_observation()  # the hold itself is part of the uploaded waypoint
 
     def return_to_launch(self) -> None:
         """Send the vehicle home."""

@@ -17,7 +17,7 @@ from ..grid import FieldGrid
 from .costs import CostModel
 
 __all__ = ["BudgetExceededError", "NoisySensor", "Sensor", "SimulatedUAV", "TruthSensor", "Vehicle",
-           "check_vehicle"]
+           "VehicleAccounts", "check_vehicle"]
 
 
 class BudgetExceededError(FieldscoutError):
@@ -86,16 +86,15 @@ class Sensor(Protocol):
         ...
 
 
-class SimulatedUAV:
-    """A simulated UAV: moves instantly and keeps exact accounts under a cost model."""
+class VehicleAccounts:
+    """The bookkeeping every vehicle shares: where it is, what it has spent, what is left."""
 
-    def __init__(self, grid: FieldGrid, cost_model: CostModel, budget: float, launch: int):
-        if (not np.isfinite(budget) and budget != float("inf")) or budget < 0:
+    def __init__(self, cost_model: CostModel, budget: float, launch: int):
+        if budget != budget or budget < 0:
             raise InputError(f"budget must be a non-negative number, got {budget!r}")
-        self.grid = grid
         self.cost_model = cost_model
         self.budget = float(budget)
-        self._launch = int(grid.check_plots(launch, "launch plot"))
+        self._launch = int(launch)
         self._position = self._launch
         self._distance = 0.0
         self._energy = 0.0
@@ -125,6 +124,26 @@ class SimulatedUAV:
     def remaining_budget(self) -> float:
         return self.budget - self.cost_model.budget_use(self._distance, self._observations)
 
+    def restore(self, position: int, distance_m: float, energy_j: float, observations: int) -> None:
+        self._position = int(position)
+        self._distance = float(distance_m)
+        self._energy = float(energy_j)
+        self._observations = int(observations)
+
+    def _charge_observation(self) -> float:
+        self._observations += 1
+        joules = self.cost_model.energy_per_observation_j
+        self._energy += joules
+        return joules
+
+
+class SimulatedUAV(VehicleAccounts):
+    """A simulated UAV: moves instantly and keeps exact accounts under a cost model."""
+
+    def __init__(self, grid: FieldGrid, cost_model: CostModel, budget: float, launch: int):
+        super().__init__(cost_model, budget, int(grid.check_plots(launch, "launch plot")))
+        self.grid = grid
+
     def leg_m(self, a: int, b: int) -> float:
         return float(self.grid.distance_m(a, b, self.cost_model.metric))
 
@@ -142,16 +161,7 @@ class SimulatedUAV:
     def hover_for_observation(self) -> float:
         if self.cost_model.budget_per_observation > self.remaining_budget + 1e-9:
             raise BudgetExceededError("an observation exceeds the remaining budget")
-        self._observations += 1
-        joules = self.cost_model.energy_per_observation_j
-        self._energy += joules
-        return joules
-
-    def restore(self, position: int, distance_m: float, energy_j: float, observations: int) -> None:
-        self._position = int(self.grid.check_plots(position, "restored position"))
-        self._distance = float(distance_m)
-        self._energy = float(energy_j)
-        self._observations = int(observations)
+        return self._charge_observation()
 
 
 class TruthSensor:

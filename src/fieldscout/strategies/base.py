@@ -123,6 +123,10 @@ class GainTracker:
         self.computations += 1
         return self.gains
 
+    def is_for(self, posterior: Posterior) -> bool:
+        """Whether the map was computed (or updated) for exactly this posterior."""
+        return self._posterior is posterior
+
     def current(self, posterior: Posterior) -> NDArray[np.float64]:
         """Gains for ``posterior``: a full map the first time, an incremental update after."""
         if self.gains is None or self._posterior is None:

@@ -97,7 +97,7 @@ class Replanning:
         else:
             gains = self.tracker.gains
         goals, values = self._goals(view, gains)
-        if not goals and self.tracker.computations and self.tracker._posterior is not view.posterior:
+        if not goals and self.tracker.computations and not self.tracker.is_for(view.posterior):
             gains = self.tracker.full(view.posterior)  # the stale map ran dry: look again
             goals, values = self._goals(view, gains)
         if not goals:
