@@ -61,3 +61,12 @@ def test_bad_arguments():
         m.sample(0)
     with pytest.raises(ValueError, match="sweeps"):
         m.sample(1, sweeps=-3)
+
+
+def test_the_chain_has_settled_long_before_the_default_sweeps(paper_grid):
+    """Statistics after 50 sweeps already match those after 300 (DEFAULT_SWEEPS is 200)."""
+    m = fs.mrf.m2(paper_grid)
+    early, late = m.sample(40, seed=8, sweeps=50), m.sample(40, seed=9, sweeps=300)
+    for stat in (lambda x: np.mean(x[:, :, 1:] == x[:, :, :-1]), lambda x: np.mean(x[:, 1:] == x[:, :-1]),
+                 lambda x: np.mean(x == 0)):
+        assert abs(stat(early) - stat(late)) < 0.02

@@ -16,7 +16,7 @@ __all__ = ["DEFAULT_SWEEPS", "conditional_logits", "gibbs_sample"]
 
 #: Default number of full sweeps from a uniformly random start. On the paper's 17 x 25 M1/M2
 #: fields the class frequencies and the fraction of equal neighbours settle within about 50
-#: sweeps (see tests/mrf/test_gibbs.py); 200 leaves a wide margin at ~0.2 s for 150 fields.
+#: sweeps (see tests/mrf/test_gibbs.py); 200 leaves a wide margin at ~3 s for 150 fields.
 DEFAULT_SWEEPS = 200
 
 
@@ -28,18 +28,18 @@ def conditional_logits(model: PairwiseMRF, x: NDArray[np.int64]) -> NDArray[np.f
     k = model.n_classes
     f, rows, cols = x.shape
     logits = np.broadcast_to(model.log_unary.reshape(rows, cols, k), (f, rows, cols, k)).copy()
-    # left neighbour a at (r, c-1) contributes log_along[a, :] to (r, c), and so on
-    if not model.is_masked:
-        logits[:, :, 1:] += model.log_along[x[:, :, :-1]]
-        logits[:, :, :-1] += model.log_along.T[x[:, :, 1:]]
-        logits[:, 1:, :] += model.log_across[x[:, :-1, :]]
-        logits[:, :-1, :] += model.log_across.T[x[:, 1:, :]]
-        return logits
-    inside = model.mask.reshape(rows, cols)[None, :, :, None]  # plots outside link to nothing
-    logits[:, :, 1:] += np.where(inside[:, :, :-1], model.log_along[x[:, :, :-1]], 0.0)
-    logits[:, :, :-1] += np.where(inside[:, :, 1:], model.log_along.T[x[:, :, 1:]], 0.0)
-    logits[:, 1:, :] += np.where(inside[:, :-1, :], model.log_across[x[:, :-1, :]], 0.0)
-    logits[:, :-1, :] += np.where(inside[:, 1:, :], model.log_across.T[x[:, 1:, :]], 0.0)
+    # left neighbour a at (r, c-1) contributes log_along[a, :] to (r, c), and so on; plots
+    # outside the field's mask link to nothing
+    inside = model.mask.reshape(rows, cols)[None, :, :, None] if model.is_masked else None
+
+    def add(target: NDArray, contribution: NDArray, sender: tuple[slice, slice]) -> None:
+        target += contribution if inside is None else np.where(inside[:, sender[0], sender[1]], contribution, 0.0)
+
+    every, head, tail = slice(None), slice(None, -1), slice(1, None)
+    add(logits[:, :, 1:], model.log_along[x[:, :, :-1]], (every, head))
+    add(logits[:, :, :-1], model.log_along.T[x[:, :, 1:]], (every, tail))
+    add(logits[:, 1:, :], model.log_across[x[:, :-1, :]], (head, every))
+    add(logits[:, :-1, :], model.log_across.T[x[:, 1:, :]], (tail, every))
     return logits
 
 
