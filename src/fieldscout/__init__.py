@@ -1,6 +1,6 @@
 """fieldscout: autonomous UAV weed mapping with MRF knowledge, expected-gain sampling and replanning."""
 
-from . import mrf
+from . import experiments, fields, geo, mrf, planning, strategies
 from .errors import FieldscoutError, InputError
 from .grid import FieldGrid
 from .mission import run_mission
@@ -13,9 +13,14 @@ __all__ = [
     "ces",
     "eps_per_plot",
     "expected_gain",
+    "experiments",
+    "fields",
+    "geo",
     "mpm_map",
     "mrf",
+    "planning",
     "run_mission",
+    "strategies",
     "utility",
 ]
 
