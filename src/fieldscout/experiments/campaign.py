@@ -79,7 +79,7 @@ def _client(workers: int, scheduler: str | None):
         return Client(scheduler), None
     # one core per worker: numba's own threads would oversubscribe the cores the workers share
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR,
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
                            env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
     return Client(cluster), cluster
 
