@@ -139,3 +139,17 @@ def test_mission_on_a_masked_field_never_targets_outside():
         assert all(mask[p] for p in res.path), name
         assert res.summary["observations"] <= int(0.5 * mask.sum())
         assert res.summary["ces"] == pytest.approx(fs.ces(res.estimate, truth, mask))
+
+
+def test_replanning_uses_its_budget_after_the_neighbour_rule_runs_dry():
+    """On the paper's field the coverage rule leaves no goal at ~35 %; with budget left the
+    strategy goes on over plots next to observed ones, up to the sampling limit."""
+    grid = fs.FieldGrid(17, 25)
+    model = fs.mrf.m1(grid)
+    truth = model.sample(1, seed=100)[0]
+    relaxed = run_mission(truth, model, "replanning", "paper", 4500.0)
+    strict = run_mission(truth, model, "replanning", "paper", 4500.0,
+                         strategy_options={"relax_when_exhausted": False})
+    assert strict.summary["observations"] < 0.4 * 425 < relaxed.summary["observations"]
+    assert relaxed.summary["stop_reason"] == "sampling limit reached"
+    assert len(set(relaxed.path)) == len(relaxed.path)

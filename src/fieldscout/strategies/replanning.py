@@ -46,13 +46,18 @@ class Replanning:
     planner : str
         Route planner (``"auto"``, or the paper's ``"siw"``).
     refresh_gains : {"on_replan", "always"}
+    relax_when_exhausted : bool
+        Once every unobserved plot is next to an observed one (at ~35 % sampling on the
+        paper's fields), go on planning over those plots, each covering only itself, while the
+        budget and the sampling limit allow; the paper's runs went on to 45 %. ``False`` stops
+        there instead.
     """
 
     name = "replanning"
 
     def __init__(self, n_goals: int | None = None, threshold_per_goal: float = 0.6,
                  threshold: float | None = None, radius_m: float = 12.0, planner: str = "auto",
-                 refresh_gains: str = "on_replan"):
+                 refresh_gains: str = "on_replan", relax_when_exhausted: bool = True):
         if n_goals is not None and n_goals < 1:
             raise InputError(f"n_goals must be >= 1, got {n_goals!r}")
         if threshold_per_goal < 0 or (threshold is not None and threshold < 0):
@@ -64,6 +69,8 @@ class Replanning:
         self.threshold = threshold
         self.planner = planner
         self.refresh_gains = refresh_gains
+        self.relax_when_exhausted = relax_when_exhausted
+        self.relaxed = False
         self.tracker = GainTracker(radius_m)
         self.episodes = 0
         self.deviation = 0.0
@@ -77,11 +84,15 @@ class Replanning:
     def _goals(self, view: MissionView, gains: np.ndarray) -> tuple[list[int], list[float]]:
         n = self.n_goals or max(1, round(0.05 * int(view.model.mask.sum())))
         n = min(n, view.left_to_observe)
-        ok = np.isfinite(gains) & (gains > 1e-9)
         observed = view.observed_mask()
-        if observed.any():
-            ok &= ~view.grid.neighbour_mask(np.flatnonzero(observed))
-        ok &= view.affordable_mask()
+        # the map may be stale: plots observed since it was computed still carry a gain there
+        ok = np.isfinite(gains) & (gains > 1e-9) & view.affordable_mask() & ~observed
+        if observed.any() and not self.relaxed:
+            apart = ok & ~view.grid.neighbour_mask(np.flatnonzero(observed))
+            if apart.any() or not self.relax_when_exhausted:
+                ok = apart
+            else:
+                self.relaxed = True  # from now on plots next to observed ones are goals too
         cand = np.flatnonzero(ok)
         if cand.size == 0 or n <= 0:
             return [], []
@@ -102,7 +113,8 @@ class Replanning:
             goals, values = self._goals(view, gains)
         if not goals:
             return []
-        task = view.navigation_task(goals, values, coverage="neighbours")
+        # neighbour coverage could "cover" a goal from an observed plot once plots touch
+        task = view.navigation_task(goals, values, coverage="self" if self.relaxed else "neighbours")
         route = plan_route(task, self.planner)
         if route.is_empty:
             return []
