@@ -110,7 +110,7 @@ def _markdown(trows: list[dict[str, Any]], strategies: Sequence[str], unit_energ
                     cells.append(" - | - | - | 0 |")
                 else:
                     spent = r["energy_j"] / 1000 if unit_energy else r["distance_m"]
-                    cells.append(f" {r['eps_per_plot']:.2f}±{r['eps_se']:.2f} | {r['ces']:.2f}±{r['ces_se']:.2f} |"
+                    cells.append(f" {r['eps_per_plot']:.3f}±{r['eps_se']:.3f} | {r['ces']:.3f}±{r['ces_se']:.3f} |"
                                  f" {spent:.0f} | {r['fields']} |")
             label = frac if frac == "final" else f"{100 * float(frac):.0f}%"
             lines.append(f"| {label} |" + "".join(cells))
