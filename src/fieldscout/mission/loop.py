@@ -198,8 +198,9 @@ def run_mission(
                     seen = int(rec["observed"])
                     leg = float(grid.distance_m(acct["position"], plot, cm.metric))
                     acct["position"] = plot
-                    acct["distance"] += leg
-                    acct["energy"] += cm.energy_per_m_j * leg + cm.energy_per_observation_j
+                    # the journal holds what the vehicle really spent (a real one measures it)
+                    acct["distance"] = float(rec.get("distance_m", acct["distance"] + leg))
+                    acct["energy"] = float(rec.get("energy_j", acct["energy"] + cm.energy(leg, 1)))
                     if step == len(replayed) - 1:
                         vehicle.restore(plot, acct["distance"], acct["energy"], step + 1)
                 else:
