@@ -20,8 +20,7 @@ def _use(task: NavigationTask, plots: list[int]) -> float:
     return task.budget_use(task.route_length_m(plots), len(plots))
 
 
-def _value(task: NavigationTask, site: Site) -> float:
-    values = dict(zip(task.goals, task.values, strict=True))
+def _value(values: dict[int, float], site: Site) -> float:
     return float(sum(values[g] for g in site.goals))
 
 
@@ -38,6 +37,7 @@ def fit_budget(task: NavigationTask, sites: list[Site], time_limit_s: float, sol
     if _use(task, plots) <= task.budget + 1e-9:
         return sites
     dropped: list[Site] = []
+    values = dict(zip(task.goals, task.values, strict=True))
     g = task.grid
     while sites and _use(task, [s.plot for s in sites]) > task.budget + 1e-9:
         stops = [task.start, *[s.plot for s in sites]]
@@ -51,7 +51,7 @@ def fit_budget(task: NavigationTask, sites: list[Site], time_limit_s: float, sol
         detour = g.distance_m(prev, here, task.metric) + np.where(
             has_next, g.distance_m(here, nxt, task.metric) - g.distance_m(prev, nxt, task.metric), 0.0)
         saving = task.budget_per_m * detour + task.budget_per_observation
-        worth = np.array([_value(task, s) for s in sites])
+        worth = np.array([_value(values, s) for s in sites])
         ratio = np.where(saving > 1e-12, worth / np.maximum(saving, 1e-12), np.inf)
         k = int(np.argmin(ratio))
         dropped.append(sites.pop(k))
@@ -60,7 +60,7 @@ def fit_budget(task: NavigationTask, sites: list[Site], time_limit_s: float, sol
     if sites:
         sites = order_sites(task, sites, time_limit_s, solver)
     # put back the most valuable dropped sites wherever they fit most cheaply
-    for site in sorted(dropped, key=lambda s: -_value(task, s)):
+    for site in sorted(dropped, key=lambda s: -_value(values, s)):
         plots = [s.plot for s in sites]
         best, best_use = None, np.inf
         for opt in site.options:
