@@ -245,6 +245,38 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     return 0
 
 
+class _CampaignProgress:
+    """A progress bar with an ETA on stderr (a line every 10 s when stderr is not a terminal)."""
+
+    def __init__(self, store: Path):
+        self.store = store
+        self.tty = sys.stderr.isatty()
+        self.last = 0.0
+        self.start: int | None = None  # missions already done when this run began
+
+    def __call__(self, done: int, total: int, elapsed: float) -> None:
+        import time
+
+        if self.start is None:
+            self.start = done
+            if done:
+                print(f"campaign: {done} of {total} missions already in {self.store}; running the rest",
+                      file=sys.stderr)
+        now = time.monotonic()
+        if done < total and now - self.last < (0.5 if self.tty else 10.0):
+            return
+        self.last = now
+        fresh = done - self.start
+        eta = f", ETA {elapsed / fresh * (total - done):.0f} s" if fresh > 0 else ""
+        bar = "#" * int(30 * done / max(total, 1))
+        line = f"campaign [{bar:<30}] {done}/{total} missions, {elapsed:.0f} s elapsed{eta}"
+        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.tty:
+            print(file=sys.stderr)
+
+
 def _cmd_campaign(args: argparse.Namespace) -> int:
     import time
 
@@ -274,37 +306,12 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             np.save(out / f"fields-{m}.npy", fields[m].astype(np.int8))
     cm = get_cost_model(args.cost_model)
     budget = cm.default_budget if args.budget is None else args.budget
-    tty = sys.stderr.isatty()
-    state = {"last": 0.0}
-
-    def progress(done: int, total: int, elapsed: float) -> None:
-        now = time.monotonic()
-        if done < total and now - state["last"] < (0.5 if tty else 10.0):
-            return
-        state["last"] = now
-        fresh = max(done - progress.start, 0)  # type: ignore[attr-defined]
-        eta = elapsed / fresh * (total - done) if fresh else float("nan")
-        bar = "#" * int(30 * done / max(total, 1))
-        line = (f"campaign [{bar:<30}] {done}/{total} missions, {elapsed:.0f} s elapsed"
-                + (f", ETA {eta:.0f} s" if eta == eta else ""))
-        print(("\r" + line) if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
-
-    progress.start = None  # type: ignore[attr-defined]
-
-    def first(done: int, total: int, elapsed: float) -> None:
-        if progress.start is None:  # type: ignore[attr-defined]
-            progress.start = done  # type: ignore[attr-defined]
-            if done:
-                print(f"campaign: {done} of {total} missions already in {out / 'results.sqlite'}; "
-                      "running the rest", file=sys.stderr)
-        progress(done, total, elapsed)
-
+    progress = _CampaignProgress(out / "results.sqlite")
     t0 = time.perf_counter()
     store = run_campaign(fields, strategies, out, cost_model=cm.name, budget=budget, seed=args.seed,
                          plot_size=args.plot_size, n_classes=args.classes, sampling_limit=args.sampling_limit,
-                         workers=args.workers, scheduler=args.scheduler, progress=first)
-    if tty:
-        print(file=sys.stderr)
+                         workers=args.workers, scheduler=args.scheduler, progress=progress)
+    progress.close()
     records = store.records()
     store.close()
     written = write_report(records, out, strategies=strategies, budget=budget, cost_model=cm.name, fields=fields,
