@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from ._io import read_text
 from .errors import InputError
 
 __all__ = ["discretise", "from_table"]
@@ -67,12 +68,7 @@ def from_table(
         missing quadrat.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: unreadable ({exc})") from None
+    text = read_text(p, "table", encoding="utf-8-sig")
     delimiter = "\t" if p.suffix.lower() in (".tsv", ".tab") or ("\t" in text.split("\n", 1)[0]) else ","
     reader = csv.DictReader(text.splitlines(), delimiter=delimiter)
     names = [n.strip() for n in (reader.fieldnames or [])]

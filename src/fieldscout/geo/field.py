@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from .._io import read_text
 from ..errors import InputError
 from ..grid import FieldGrid
 
@@ -112,8 +113,8 @@ def read_boundary(path: str | Path):
     suffix = p.suffix.lower()
     if suffix in (".geojson", ".json"):
         try:
-            obj = json.loads(p.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            obj = json.loads(read_text(p, "boundary file"))
+        except json.JSONDecodeError as exc:
             raise InputError(f"{p}: not valid JSON ({exc})") from None
         raw = _polygons_from_geojson(obj, str(p))
     elif suffix == ".kml":

@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from .._io import read_text
 from ..errors import InputError
 
 __all__ = ["Journal", "read_journal"]
@@ -61,12 +62,7 @@ def _truncate_partial_line(path: Path) -> None:
 def read_journal(path: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """``(header, observation records)`` of a journal; a truncated last line is ignored."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{p}: no journal here") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: unreadable journal ({exc})") from None
+    text = read_text(p, "journal")
     # a last line without its newline was cut by a crash: it is ignored here and cut off by
     # Journal(resume=True), and that observation is made again
     complete = text.split("\n")[:-1]
