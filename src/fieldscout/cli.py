@@ -205,21 +205,27 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         model = build_model(args, (args.rows, args.cols), geofield)
         if args.truth is None:
             truth = model.sample(1, seed=args.seed)[0].astype(np.int64)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").unlink(missing_ok=True)
-        np.save(out / "truth.npy", truth.astype(np.int8))
     from .mission import get_cost_model
+    from .strategies import make_strategy
 
+    # every setting is checked before anything in the output folder changes
     cm = get_cost_model(args.cost_model)
     budget = cm.default_budget if args.budget is None else args.budget
     args.budget = budget
+    if not 0 < args.sampling_limit <= 1:
+        raise InputError(f"--sampling-limit must lie in (0, 1], got {args.sampling_limit}")
     sensor = None
     if args.noise:
         sensor = NoisySensor.symmetric(truth, model.n_classes, args.noise, seed=args.seed)
     options = {}
     if args.strategy == "replanning":
         options = {"n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner}
-    total = int(np.floor(args.sampling_limit * model.grid.n_plots + 1e-9))
+    make_strategy(args.strategy, **options)
+    if args.resume is None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").unlink(missing_ok=True)
+        np.save(out / "truth.npy", truth.astype(np.int8))
+    total = int(np.floor(args.sampling_limit * int(model.mask.sum()) + 1e-9))
     progress = _Progress(total, cm.budget_unit)
     try:
         result = run_mission(

@@ -91,3 +91,13 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
         assert out.returncode == 2, (args, out.stdout, out.stderr)
         lines = [x for x in out.stderr.strip().splitlines() if x.strip()]
         assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in out.stderr, (args, out.stderr)
+
+
+def test_a_bad_setting_leaves_a_finished_mission_untouched(tmp_path):
+    ok = cli("--strategy", "lattice", "--out", "done", cwd=tmp_path)
+    assert ok.returncode == 0, ok.stderr
+    before = {p.name: p.read_bytes() for p in (tmp_path / "done").iterdir()}
+    for bad in (["--noise", "1.5"], ["--sampling-limit", "0"], ["--budget", "-1"]):
+        out = cli("--strategy", "lattice", "--out", "done", *bad, cwd=tmp_path)
+        assert out.returncode == 2, (bad, out.stderr)
+    assert {p.name: p.read_bytes() for p in (tmp_path / "done").iterdir()} == before
