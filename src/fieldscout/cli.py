@@ -316,12 +316,12 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     store = run_campaign(fields, strategies, out, cost_model=cm.name, budget=budget, seed=args.seed,
                          plot_size=args.plot_size, n_classes=args.classes, sampling_limit=args.sampling_limit,
-                         workers=args.workers, scheduler=args.scheduler, progress=progress)
+                         noise=args.noise, workers=args.workers, scheduler=args.scheduler, progress=progress)
     progress.close()
     records = store.records()
     store.close()
     written = write_report(records, out, strategies=strategies, budget=budget, cost_model=cm.name, fields=fields,
-                           plot_size=args.plot_size, n_classes=args.classes)
+                           plot_size=args.plot_size, n_classes=args.classes, noise=args.noise)
     print(f"{len(records)} missions in {time.perf_counter() - t0:.0f} s; wrote "
           f"{', '.join(p.name for p in written)} to {out}")
     return 0
@@ -408,6 +408,8 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--cost-model", choices=list(COST_MODELS), default="paper")
     c.add_argument("--budget", type=_nonneg_float, default=None, help="flight budget (default 4500 m / 60000 J)")
     c.add_argument("--sampling-limit", type=float, default=0.5, help="stop at this fraction observed (0.5)")
+    c.add_argument("--noise", type=_nonneg_float, default=0.0,
+                   help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
     c.add_argument("--workers", type=_positive_int, default=None,
                    help="Dask worker processes (default: one per core; 1 = in this process)")
     c.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")

@@ -97,3 +97,15 @@ def test_campaign_cli_bad_input(tmp_path):
                               "--out", "c"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
         assert out.returncode == 2, (extra, out.stderr)
         assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+
+
+def test_a_noisy_camera_campaign(tmp_path, tiny_fields):
+    fields = {"m1": tiny_fields["m1"][:2]}
+    exact = run_campaign(fields, ["lattice"], tmp_path / "exact", budget=300.0, workers=1).records()
+    noisy = run_campaign(fields, ["lattice"], tmp_path / "noisy", budget=300.0, noise=0.4, workers=1).records()
+    assert all(r["noise"] == 0.4 for r in noisy)
+    # the same plots are flown, but what the camera reports (and so the maps) differ
+    assert [r["path"] for r in exact] == [r["path"] for r in noisy]
+    assert [r["curve"]["ces"] for r in exact] != [r["curve"]["ces"] for r in noisy]
+    with pytest.raises(ValueError, match="noise"):
+        run_campaign(fields, ["lattice"], tmp_path / "bad", noise=1.5, workers=1)

@@ -46,14 +46,19 @@ class MissionSpec:
     plot_size: float
     n_classes: int
     sampling_limit: float
+    noise: float = 0.0
 
 
 def run_one(spec: MissionSpec) -> dict[str, Any]:
     """Fly one mission and reduce it to a record: checkpoints and the quality/distance curve."""
+    from ..mission import NoisySensor
+
     grid = FieldGrid(*spec.truth.shape, spec.plot_size)
     model = MODELS[spec.model](grid, n_classes=spec.n_classes)
+    sensor = (NoisySensor.symmetric(spec.truth, spec.n_classes, spec.noise, seed=spec.seed)
+              if spec.noise else None)
     res = run_mission(spec.truth, model, spec.strategy, spec.cost_model, spec.budget, spec.seed,
-                      sampling_limit=spec.sampling_limit)
+                      sampling_limit=spec.sampling_limit, sensor=sensor)
     prior = model.posterior().map()
     from ..quality import ces, eps_per_plot
 
@@ -66,7 +71,7 @@ def run_one(spec: MissionSpec) -> dict[str, Any]:
         "eps_per_plot": [eps_per_plot(prior, spec.truth, model.mask)] + [r["eps_per_plot"] for r in res.trace],
     }
     return {"strategy": spec.strategy, "model": spec.model, "field": spec.field, "summary": res.summary,
-            "curve": curve, "path": res.path, "launch": res.launch, "n_plots": grid.n_plots}
+            "curve": curve, "path": res.path, "launch": res.launch, "n_plots": grid.n_plots, "noise": spec.noise}
 
 
 def _client(workers: int, scheduler: str | None):
@@ -95,6 +100,7 @@ def run_campaign(
     plot_size: float = 3.0,
     n_classes: int = 4,
     sampling_limit: float = 0.5,
+    noise: float = 0.0,
     workers: int | None = None,
     scheduler: str | None = None,
     progress: Callable[[int, int, float], None] | None = None,
@@ -106,6 +112,7 @@ def run_campaign(
     fields : dict model name -> array (F, rows, cols)
     strategies : names from :data:`fieldscout.strategies.STRATEGIES`
     out : folder of the store (``results.sqlite``) and of the tables written later
+    noise : camera error rate (:meth:`NoisySensor.symmetric`); 0 = the paper's exact camera
     workers : Dask worker processes (default: one per core); 1 runs in this process
     scheduler : address of an existing Dask scheduler instead of a local cluster
     progress : called with (done, total, elapsed seconds) as missions finish
@@ -118,12 +125,14 @@ def run_campaign(
             raise InputError(f"unknown model {m!r}; choose from {', '.join(MODELS)}")
         if arr.ndim != 3 or arr.min() < 0 or arr.max() >= n_classes:
             raise InputError(f"{m} fields must be (F, rows, cols) with classes 0..{n_classes - 1}")
+    if not 0 <= noise < 1:
+        raise InputError(f"noise must lie in [0, 1), got {noise!r}")
     cm = get_cost_model(cost_model)
     budget = cm.default_budget if budget is None else float(budget)
     out = Path(out)
     store = ResultStore(out / "results.sqlite")
     config = {"cost_model": cm.name, "budget": budget, "seed": seed, "plot_size": plot_size,
-              "n_classes": n_classes, "sampling_limit": sampling_limit,
+              "n_classes": n_classes, "sampling_limit": sampling_limit, "noise": float(noise),
               "fields": {m: [int(a.shape[0]), *map(int, a.shape[1:]), int(np.asarray(a, np.int64).sum())]
                          for m, a in fields.items()}}
     previous = store.meta("config")
@@ -132,7 +141,7 @@ def run_campaign(
     store.set_meta("config", config)
     done = store.done()
     specs = [MissionSpec(s, m, f, np.asarray(arr[f], dtype=np.int64), cm.name, budget, seed * 100_003 + f,
-                         plot_size, n_classes, sampling_limit)
+                         plot_size, n_classes, sampling_limit, float(noise))
              for m, arr in fields.items() for s in strategies for f in range(arr.shape[0])
              if (s, m, f) not in done]
     total = len(done) + len(specs)

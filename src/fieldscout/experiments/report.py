@@ -120,7 +120,7 @@ def _markdown(trows: list[dict[str, Any]], strategies: Sequence[str], unit_energ
 
 def write_report(records: Sequence[dict[str, Any]], out: str | Path, *, strategies: Sequence[str],
                  budget: float, cost_model: str, fields: dict[str, np.ndarray], plot_size: float = 3.0,
-                 n_classes: int = 4) -> list[Path]:
+                 n_classes: int = 4, noise: float = 0.0) -> list[Path]:
     """Write checkpoints.csv, tables.md/.csv, quality_at_budget.csv and the two figures."""
     out = Path(out)
     rows = checkpoint_rows(records)
@@ -128,8 +128,9 @@ def write_report(records: Sequence[dict[str, Any]], out: str | Path, *, strategi
     trows = table_rows(rows)
     _write_csv(out / "tables.csv", trows)
     energy = cost_model == "energy"
+    camera = f", camera error rate {noise:g}" if noise else ""
     md = [f"# Campaign: {', '.join(sorted(fields))}, {cost_model} cost model, budget {budget:g} "
-          f"{'J' if energy else 'm'}\n",
+          f"{'J' if energy else 'm'}{camera}\n",
           "Means over fields per sampled fraction (± standard error); n = fields that reached the row.\n",
           _markdown(trows, strategies, energy)]
     levels = [budget * f for f in (0.25, 0.5, 0.75, 1.0)] if energy else [1000.0, 2000.0, 3000.0, 4500.0]
