@@ -50,8 +50,9 @@ def _update_plot(r, c, phi, src, dst, sendm, damping, cav):
             cav[x] = v
             if v > m:
                 m = v
-        if m <= 0.0:
-            m = 1.0
+        if m > 0.0:  # rescale the cavity so long products stay in range
+            for x in range(k):
+                cav[x] /= m
         s = 0.0
         for y in range(k):
             acc = 0.0
@@ -75,7 +76,7 @@ def _update_plot(r, c, phi, src, dst, sendm, damping, cav):
 @njit(cache=True, nogil=True, fastmath=True)
 def _update_plot4(r, c, phi, src, dst, sendm, damping):
     """:func:`_update_plot` unrolled for K = 4 (the paper's classes): same arithmetic, in
-    registers; about twice as fast."""
+    registers; the gain map runs about 20 % faster with it."""
     rows, cols, _ = phi.shape
     p0 = phi[r, c, 0]
     p1 = phi[r, c, 1]
