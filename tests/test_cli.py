@@ -41,3 +41,66 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         lines = out.stderr.strip().splitlines()
         assert len(lines) == 1 and "error" in lines[0], (args, out.stderr)
         assert "Traceback" not in out.stderr
+
+
+def test_help_version_and_python_m(tmp_path):
+    from fieldscout import __version__
+    from fieldscout.cli import DESCRIPTION
+
+    helped = run_cli("--help", cwd=tmp_path)
+    assert helped.returncode == 0
+    flat = " ".join(helped.stdout.split())
+    assert " ".join(DESCRIPTION.split()) in flat  # the whole description, not a cut sentence
+    for command in ("mission", "campaign", "generate", "import-table"):
+        assert command in helped.stdout
+    version = run_cli("--version", cwd=tmp_path)
+    assert version.returncode == 0 and version.stdout.strip() == f"fieldscout {__version__}"
+    as_module = subprocess.run([sys.executable, "-m", "fieldscout", "--version"], cwd=tmp_path,
+                               capture_output=True, text=True, timeout=120)
+    assert as_module.returncode == 0 and as_module.stdout.strip() == f"fieldscout {__version__}"
+
+
+def test_flag_errors_name_the_flag(tmp_path):
+    for args, flag in ((("mission", "--plot-size", "0"), "--plot-size"), (("mission", "--noise", "1.5"), "--noise"),
+                       (("mission", "--bearing", "nan"), "--bearing"), (("mission", "--classes", "200"), "--classes"),
+                       (("mission", "--sampling-limit", "0"), "--sampling-limit")):
+        out = run_cli(*args, cwd=tmp_path)
+        assert out.returncode == 2 and flag in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_importing_fieldscout_leaves_the_matplotlib_backend_alone():
+    code = ("import matplotlib; matplotlib.use('pdf'); import fieldscout, fieldscout.plotting, "
+            "fieldscout.experiments.report; print(matplotlib.get_backend())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "pdf"
+
+
+def test_a_read_only_install_gets_a_private_numba_cache(tmp_path):
+    """When neither the package folder nor the home folder can be written, numba's cache goes to a
+    private temporary folder instead of failing at import (issue 12: even --help failed)."""
+    code = f"""
+import os, tempfile
+tempfile.tempdir = {str(tmp_path)!r}
+real = os.access
+os.access = lambda p, mode, **kw: False if mode & os.W_OK else real(p, mode, **kw)
+os.environ.pop("NUMBA_CACHE_DIR", None)
+import fieldscout
+print(os.environ["NUMBA_CACHE_DIR"])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env={k: v for k, v in __import__("os").environ.items() if k != "NUMBA_CACHE_DIR"})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().startswith(str(tmp_path / "fieldscout-numba-"))
+
+
+def test_cache_dir_choice():
+    from pathlib import Path
+
+    from fieldscout._numba_cache import choose_cache_dir
+
+    pkg = Path("/pkg")
+    assert choose_cache_dir(pkg, {"NUMBA_CACHE_DIR": "/mine"}, lambda p: False) is None
+    assert choose_cache_dir(pkg, {"HOME": "/h"}, lambda p: p == pkg) is None
+    assert choose_cache_dir(pkg, {"HOME": "/h"}, lambda p: str(p).startswith("/h")) is None
+    assert "fieldscout-numba-" in choose_cache_dir(pkg, {"HOME": "/h"}, lambda p: False)

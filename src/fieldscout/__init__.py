@@ -1,27 +1,43 @@
-"""fieldscout: autonomous UAV weed mapping with MRF knowledge, expected-gain sampling and replanning."""
+"""fieldscout: autonomous UAV weed mapping with MRF knowledge, expected-gain sampling and replanning.
 
-from . import experiments, fields, geo, mrf, planning, strategies
-from .errors import FieldscoutError, InputError
-from .grid import FieldGrid
-from .mission import run_mission
-from .quality import ces, eps_per_plot, expected_gain, mpm_map, utility
+Rooms, lowest first (each imports only rooms above it in this list): ``grid``, ``costs``,
+``mrf``, ``quality``, ``planning``, ``strategies``, ``geo``, ``mission``, ``experiments``; ``cli``
+uses them all.
+"""
+
+from ._numba_cache import configure_numba_cache
+
+configure_numba_cache()  # before any kernel module imports numba
+
+from . import costs, experiments, fields, geo, mission, mrf, planning, quality, strategies  # noqa: E402
+from .costs import CostModel, get_cost_model  # noqa: E402
+from .errors import FieldscoutError, InputError  # noqa: E402
+from .grid import FieldGrid  # noqa: E402
+from .mission import Mission, run_mission  # noqa: E402
+from .quality import ces, eps_per_plot, expected_gain, mpm_map, utility  # noqa: E402
 
 __all__ = [
+    "CostModel",
     "FieldGrid",
     "FieldscoutError",
     "InputError",
+    "Mission",
     "ces",
+    "costs",
     "eps_per_plot",
     "expected_gain",
     "experiments",
     "fields",
     "geo",
+    "get_cost_model",
+    "mission",
     "mpm_map",
     "mrf",
     "planning",
+    "quality",
     "run_mission",
     "strategies",
     "utility",
 ]
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -1,5 +1,9 @@
-"""The ``fieldscout`` command line: parses, calls the library, prints. The only place that
-prints or exits; every :class:`FieldscoutError` becomes one line on stderr and exit status 2."""
+"""The ``fieldscout`` command line.
+
+It parses the arguments, calls the library and prints; it is the only place that prints or
+exits. Every :class:`~fieldscout.errors.FieldscoutError` becomes one line on stderr and exit
+status 2, and nothing already computed or written is lost.
+"""
 
 from __future__ import annotations
 
@@ -8,14 +12,23 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from . import __version__
 from .errors import FieldscoutError, InputError
 from .grid import FieldGrid
 from .mrf import MODELS, PairwiseMRF
 
-__all__ = ["main"]
+__all__ = ["main", "make_parser"]
+
+DESCRIPTION = ("Fly a UAV over a crop field and map its weeds with as little flight as possible: "
+               "an MRF prior, loopy belief propagation, expected-gain sampling, budgeted route planning "
+               "and online replanning (Albore, Peyrard, Sabbadin, Teichteil-Koenigsbuch).")
+EPILOG = ("Start with `fieldscout mission` (a simulated flight on built-in defaults, written to "
+          "./fieldscout-out/), then `fieldscout mission --help`. Classes are 0..K-1 in arrays and "
+          "files; figures label them class 1..K.")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -25,24 +38,34 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
+def _number_type(kind: type, minimum: float | None = None, exclusive: bool = False, maximum: float | None = None,
+                 what: str = "number"):
+    """An argparse type: the flag's name appears in argparse's own one-line error."""
+
+    def convert(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        bad = v != v or v in (float("inf"), float("-inf"))
+        if minimum is not None:
+            bad |= v <= minimum if exclusive else v < minimum
+        if maximum is not None:
+            bad |= v > maximum
+        if bad:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return v
+
+    return convert
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return v
+_positive_int = _number_type(int, 1, what="a positive integer")
+_nonneg_int = _number_type(int, 0, what="an integer >= 0")
+_nonneg_float = _number_type(float, 0.0, what="a number >= 0")
+_positive_float = _number_type(float, 0.0, exclusive=True, what="a number > 0")
+_fraction = _number_type(float, 0.0, exclusive=True, maximum=1.0, what="a number in (0, 1]")
+_error_rate = _number_type(float, 0.0, maximum=0.999999, what="an error rate in [0, 1)")
+_any_float = _number_type(float, what="a finite number")
 
 
 def _add_model_args(p: argparse.ArgumentParser) -> None:
@@ -50,16 +73,24 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
                    help="prior MRF: the paper's isotropic m1 or anisotropic m2 (campaigns: a comma list; default m1)")
     p.add_argument("--rows", type=_positive_int, default=17, help="plot rows (default 17)")
     p.add_argument("--cols", type=_positive_int, default=25, help="plot columns (default 25)")
-    p.add_argument("--classes", type=_positive_int, default=4, help="abundance classes K (default 4)")
-    p.add_argument("--plot-size", type=float, default=3.0, help="plot side in metres (default 3)")
+    p.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=4,
+                   help="abundance classes K (default 4)")
+    p.add_argument("--plot-size", type=_positive_float, default=3.0, help="plot side in metres (default 3)")
+
+
+#: Largest field fieldscout plans over (4 million plots: 1,800 ha of 3 m plots).
+MAX_PLOTS = 4_000_000
 
 
 def build_model(args: argparse.Namespace, shape: tuple[int, int] | None = None, geofield=None) -> PairwiseMRF:
     if args.model not in MODELS:
-        raise InputError(f"unknown model {args.model!r}; choose from {', '.join(MODELS)}")
+        raise InputError(f"unknown --model {args.model!r}; choose from {', '.join(MODELS)}")
     if geofield is not None:
         return MODELS[args.model](geofield.grid, n_classes=args.classes, mask=geofield.mask)
     rows, cols = shape if shape is not None else (args.rows, args.cols)
+    if rows * cols > MAX_PLOTS:
+        raise InputError(f"a {rows} x {cols} field has {rows * cols:,} plots; fieldscout plans over at most "
+                         f"{MAX_PLOTS:,}")
     grid = FieldGrid(rows, cols, args.plot_size)
     return MODELS[args.model](grid, n_classes=args.classes)
 
@@ -70,7 +101,6 @@ def _load_geofield(args: argparse.Namespace):
     from .geo import load_field
 
     return load_field(args.field, args.plot_size, args.bearing)
-
 
 def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
     """Read a ``.npy`` of fields, shape (F, rows, cols) or (rows, cols), classes 0..K-1."""
@@ -94,11 +124,16 @@ def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
+    from ._io import save_npy
+
     model = build_model(args)
+    if args.count * model.grid.n_plots > 50 * MAX_PLOTS:
+        raise InputError(f"--count {args.count} fields of {model.grid.n_plots:,} plots is more than fieldscout "
+                         f"generates at once ({50 * MAX_PLOTS:,} plots)")
     fields = model.sample(args.count, seed=args.seed, sweeps=args.sweeps)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.save(out, fields)
+    save_npy(out, fields)
     freq = np.bincount(fields.ravel(), minlength=model.n_classes) / fields.size
     print(f"wrote {args.count} {args.model.upper()} fields of {args.rows} x {args.cols} to {out}; "
           f"class frequencies {np.round(freq, 3).tolist()}")
@@ -119,16 +154,6 @@ def _cmd_show(args: argparse.Namespace) -> int:
     plot_class_map(field, grid, k, out, title=f"{Path(args.fields).name} [{args.index}]")
     print(f"wrote {out}")
     return 0
-
-
-def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not v >= 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return v
 
 
 class _Progress:
@@ -157,29 +182,60 @@ class _Progress:
             print(file=sys.stderr)
 
 
-def _mission_config(args: argparse.Namespace) -> dict:
-    return {
-        "model": args.model, "rows": args.rows, "cols": args.cols, "classes": args.classes,
-        "plot_size": args.plot_size, "strategy": args.strategy, "cost_model": args.cost_model,
-        "budget": args.budget, "seed": args.seed, "sampling_limit": args.sampling_limit,
-        "n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner,
-        "noise": args.noise, "truth_source": args.truth_source, "field": args.field, "bearing": args.bearing,
-    }
+#: The mission flags a journal header records, so that ``--resume`` rebuilds the same mission.
+_MISSION_FLAGS = ("model", "rows", "cols", "classes", "plot_size", "strategy", "cost_model", "budget", "seed",
+                  "sampling_limit", "n_goals", "threshold_per_goal", "planner", "noise", "truth_source", "field",
+                  "bearing")
+
+
+def _mission_flags(args: argparse.Namespace) -> dict[str, Any]:
+    return {k: getattr(args, k) for k in _MISSION_FLAGS}
+
+
+def _strategy_options(args: argparse.Namespace) -> dict[str, Any]:
+    if args.strategy == "replanning":
+        return {"n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner}
+    return {}
+
+
+def _resume_flags(out: Path, args: argparse.Namespace):
+    from .mission import read_journal
+
+    contents = read_journal(out / "journal.jsonl")
+    flags = contents.header.get("cli")
+    if not isinstance(flags, dict) or not set(_MISSION_FLAGS) <= set(flags):
+        raise InputError(f"{out / 'journal.jsonl'}: the header does not hold the command line's settings")
+    for key in _MISSION_FLAGS:
+        setattr(args, key, flags[key])
+    return contents
+
+
+#: Every file a mission may write in its folder.
+MISSION_OUTPUTS = ("journal.jsonl", "truth.npy", "summary.json", "trace.csv", "truth.png", "map.png",
+                   "uncertainty.png", "path.png", "map.tif", "map.geojson", "mission.plan", "mission.waypoints")
+
+
+def _refuse_links(out: Path, names: Sequence[str]) -> None:
+    """A symbolic link planted in an output folder would make fieldscout write elsewhere."""
+    for name in names:
+        if (out / name).is_symlink():
+            raise InputError(f"{out / name} is a symbolic link; fieldscout does not write through links")
 
 
 def _cmd_mission(args: argparse.Namespace) -> int:
     import json
 
-    from .mission import NoisySensor, read_journal, run_mission
+    from ._io import FolderLock, save_npy
+    from .mission import Mission, NoisySensor
     from .mission.outputs import write_mission_outputs
 
-    replay: list = []
+    contents = None
     if args.resume is not None:
         out = Path(args.resume)
-        header, replay = read_journal(out / "journal.jsonl")
-        for key, value in header["config"].items():
-            setattr(args, key, value)
-        truth = load_fields(out / "truth.npy", args.classes)[0]
+        if not (out / "journal.jsonl").exists():
+            raise InputError(f"--resume {out}: no journal.jsonl there to resume from")
+        contents = _resume_flags(out, args)
+        truth = load_fields(out / "truth.npy", args.classes)[0].astype(np.int64)
         geofield = _load_geofield(args)
         model = build_model(args, truth.shape, geofield)
     else:
@@ -188,6 +244,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         if journal_path.exists() and not (out / "summary.json").exists() and not args.force:
             raise InputError(f"{out} holds an unfinished mission: resume it with --resume {out}, "
                              "or pass --force to start over")
+        if args.field:
+            args.field = str(Path(args.field).resolve())  # the journal must work from any folder
         geofield = _load_geofield(args)
         if geofield is not None:
             args.rows, args.cols = geofield.grid.shape
@@ -199,57 +257,51 @@ def _cmd_mission(args: argparse.Namespace) -> int:
             if geofield is not None and truth.shape != geofield.grid.shape:
                 raise InputError(f"--truth fields are {truth.shape} but the field's grid is {geofield.grid.shape}")
             args.rows, args.cols = truth.shape
-            args.truth_source = f"{args.truth}[{args.index}]"
+            args.truth_source = f"{Path(args.truth).resolve()}[{args.index}]"
         else:
             args.truth_source = f"sampled from {args.model} with seed {args.seed}"
         model = build_model(args, (args.rows, args.cols), geofield)
         if args.truth is None:
             truth = model.sample(1, seed=args.seed)[0].astype(np.int64)
-    from .mission import get_cost_model
-    from .strategies import make_strategy
-
     # every setting is checked before anything in the output folder changes
-    cm = get_cost_model(args.cost_model)
-    budget = cm.default_budget if args.budget is None else args.budget
-    args.budget = budget
-    if not 0 < args.sampling_limit <= 1:
-        raise InputError(f"--sampling-limit must lie in (0, 1], got {args.sampling_limit}")
+    if contents is not None:
+        mission = Mission.from_config(contents.header["mission"])
+    else:
+        mission = Mission(args.strategy, _strategy_options(args), args.cost_model, args.budget, args.seed,
+                          sampling_limit=args.sampling_limit)
     sensor = None
     if args.noise:
         sensor = NoisySensor.symmetric(truth, model.n_classes, args.noise, seed=args.seed)
-    options = {}
-    if args.strategy == "replanning":
-        options = {"n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner}
-    make_strategy(args.strategy, **options)
-    if args.resume is None:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").unlink(missing_ok=True)
-        np.save(out / "truth.npy", truth.astype(np.int8))
-    total = int(np.floor(args.sampling_limit * int(model.mask.sum()) + 1e-9))
-    progress = _Progress(total, cm.budget_unit)
-    try:
-        result = run_mission(
-            truth, model, args.strategy, cm, budget, args.seed, sampling_limit=args.sampling_limit,
-            sensor=sensor, journal=out / "journal.jsonl", header={"config": _mission_config(args)},
-            replay=replay, progress=progress, strategy_options=options,
-        )
-    finally:
-        progress.close()
-    written = write_mission_outputs(result, out)
-    if geofield is not None:
-        from .geo import write_geojson, write_geotiff, write_qgc_plan, write_wpl
+    total = int(np.floor(mission.sampling_limit * int(model.mask.sum()) + 1e-9))
+    if model.grid.n_plots > 100_000:
+        print(f"fieldscout: {model.grid.n_plots:,} plots; the first plan of a field this large takes a while",
+              file=sys.stderr)
+    _refuse_links(out, MISSION_OUTPUTS)
+    with FolderLock(out, "mission folder"):
+        if contents is None:
+            (out / "summary.json").unlink(missing_ok=True)
+            save_npy(out / "truth.npy", truth.astype(np.int8))
+        progress = _Progress(total, mission.cost_model.budget_unit)  # type: ignore[union-attr]
+        try:
+            result = mission.fly(model, truth, sensor=sensor, journal=out / "journal.jsonl",
+                                 header={"cli": _mission_flags(args)}, resume=contents, progress=progress)
+        finally:
+            progress.close()
+        written = write_mission_outputs(result, out)
+        if geofield is not None:
+            from .geo import write_geojson, write_geotiff, write_qgc_plan, write_wpl
 
-        written += [write_geotiff(result.posterior, geofield, out / "map.tif"),
-                    write_geojson(result.posterior, geofield, out / "map.geojson"),
-                    write_qgc_plan(geofield, result.launch, result.path, out / "mission.plan",
-                                   cruise_speed=cm.cruise_speed_m_s),
-                    write_wpl(geofield, result.launch, result.path, out / "mission.waypoints")]
+            cm = mission.cost_model
+            written += [write_geotiff(result.posterior, geofield, out / "map.tif"),
+                        write_geojson(result.posterior, geofield, out / "map.geojson"),
+                        write_qgc_plan(geofield, result.launch, result.path, out / "mission.plan",
+                                       cruise_speed=cm.cruise_speed_m_s),  # type: ignore[union-attr]
+                        write_wpl(geofield, result.launch, result.path, out / "mission.waypoints")]
     s = result.summary
     print(json.dumps({k: s[k] for k in ("strategy", "observations", "distance_m", "replans", "ces",
                                         "eps_per_plot", "compute_s", "stop_reason")}))
     print(f"wrote {', '.join(p.name for p in written)} to {out}")
     return 0
-
 
 class _CampaignProgress:
     """A progress bar with an ETA on stderr (a line every 10 s when stderr is not a terminal)."""
@@ -347,9 +399,10 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
 
 
 def make_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fieldscout", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="fieldscout", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("--version", action="version", version=f"fieldscout {__version__}")
     parser.add_argument("--log-level", default="WARNING",
-                        choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="logging verbosity")
+                        choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="logging verbosity (default WARNING)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     g = sub.add_parser("generate", help="sample weed fields from an MRF by Gibbs sampling")
@@ -363,36 +416,37 @@ def make_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("show", help="draw one field of a .npy file as a PNG")
     s.add_argument("fields", help=".npy file of fields, shape (count, rows, cols)")
     s.add_argument("--index", type=_nonneg_int, default=0, help="which field (default 0)")
-    s.add_argument("--classes", type=_positive_int, default=4, help="abundance classes K (default 4)")
-    s.add_argument("--plot-size", type=float, default=3.0, help="plot side in metres (default 3)")
+    s.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=4,
+                   help="abundance classes K (default 4)")
+    s.add_argument("--plot-size", type=_positive_float, default=3.0, help="plot side in metres (default 3)")
     s.add_argument("--out", default="field.png", help="output PNG (default field.png)")
     s.set_defaults(func=_cmd_show)
 
-    from .mission import COST_MODELS
-    from .strategies import STRATEGIES
+    from .costs import COST_MODELS
+    from .strategies import DEFAULT_STRATEGY, STRATEGIES
 
     m = sub.add_parser("mission", help="fly a (simulated) field and map it (default: the paper's setting)")
     _add_model_args(m)
     m.add_argument("--truth", help=".npy of fields to fly over (default: sample one from the model)")
     m.add_argument("--index", type=_nonneg_int, default=0, help="which field of --truth (default 0)")
-    m.add_argument("--strategy", choices=list(STRATEGIES), default="replanning",
-                   help="how plots are chosen (default replanning, the paper's)")
+    m.add_argument("--strategy", choices=list(STRATEGIES), default=DEFAULT_STRATEGY,
+                   help=f"how plots are chosen (default {DEFAULT_STRATEGY})")
     m.add_argument("--cost-model", choices=list(COST_MODELS), default="paper",
                    help="paper: grid moves, budget in metres; energy: straight flight, joules (default paper)")
     m.add_argument("--budget", type=_nonneg_float, default=None,
                    help="flight budget in the cost model's unit (default 4500 m / 60000 J)")
     m.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
-    m.add_argument("--sampling-limit", type=float, default=0.5, help="stop at this fraction observed (0.5)")
+    m.add_argument("--sampling-limit", type=_fraction, default=0.5, help="stop at this fraction observed (0.5)")
     m.add_argument("--n-goals", type=_positive_int, default=None, help="replanning: goals per plan (5%% of plots)")
     m.add_argument("--threshold-per-goal", type=_nonneg_float, default=0.6,
                    help="replanning: replan when the deviation exceeds this times the goals (0.6)")
     m.add_argument("--planner", choices=["auto", "route", "siw"], default="auto", help="route planner (auto)")
-    m.add_argument("--noise", type=float, default=0.0,
+    m.add_argument("--noise", type=_error_rate, default=0.0,
                    help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
     m.add_argument("--out", default="fieldscout-out", help="output folder (default ./fieldscout-out)")
     m.add_argument("--field", help="field boundary (GeoJSON, KML or .shp): fly a real field's grid; also writes "
                    "map.tif, map.geojson, mission.plan and mission.waypoints")
-    m.add_argument("--bearing", type=float, default=None,
+    m.add_argument("--bearing", type=_any_float, default=None,
                    help="with --field: tillage direction, degrees from north (default: the longest edge)")
     m.add_argument("--resume", metavar="DIR", help="resume the interrupted mission journaled in DIR")
     m.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
@@ -407,8 +461,8 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--strategies", default=",".join(STRATEGIES), help="comma-separated (default: all)")
     c.add_argument("--cost-model", choices=list(COST_MODELS), default="paper")
     c.add_argument("--budget", type=_nonneg_float, default=None, help="flight budget (default 4500 m / 60000 J)")
-    c.add_argument("--sampling-limit", type=float, default=0.5, help="stop at this fraction observed (0.5)")
-    c.add_argument("--noise", type=_nonneg_float, default=0.0,
+    c.add_argument("--sampling-limit", type=_fraction, default=0.5, help="stop at this fraction observed (0.5)")
+    c.add_argument("--noise", type=_error_rate, default=0.0,
                    help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
     c.add_argument("--workers", type=_positive_int, default=None,
                    help="Dask worker processes (default: one per core; 1 = in this process)")
@@ -439,6 +493,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except OSError as exc:
         print(f"fieldscout: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("fieldscout: error: out of memory (the input is too large for this machine)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("fieldscout: interrupted", file=sys.stderr)

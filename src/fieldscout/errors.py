@@ -1,4 +1,4 @@
-"""The exception tree of fieldscout.
+"""The exception and warning tree of fieldscout.
 
 Every error that the library raises on purpose derives from :class:`FieldscoutError`, so that the
 command line can turn it into one clear line and exit status 2. Subclasses also derive from the
@@ -8,11 +8,16 @@ matching built-in (``ValueError``...) so that ordinary ``except ValueError`` cod
 from __future__ import annotations
 
 __all__ = [
+    "BudgetExceededError",
     "ConvergenceError",
+    "ConvergenceWarning",
     "FieldscoutError",
     "InfeasiblePlanError",
     "InputError",
+    "JournalMismatchError",
+    "LinkLostError",
     "PlanCheckError",
+    "VehicleError",
 ]
 
 
@@ -24,8 +29,17 @@ class InputError(FieldscoutError, ValueError):
     """An argument, file or array that the library cannot accept; the message names it."""
 
 
+class JournalMismatchError(InputError):
+    """A journal replayed against a mission it does not belong to (another field, other settings,
+    other decisions)."""
+
+
 class ConvergenceError(FieldscoutError, RuntimeError):
     """Loopy belief propagation did not reach its tolerance, even with the damping fallback."""
+
+
+class ConvergenceWarning(RuntimeWarning):
+    """Loopy belief propagation missed its tolerance; filter it with ``warnings.simplefilter``."""
 
 
 class InfeasiblePlanError(FieldscoutError, RuntimeError):
@@ -34,3 +48,15 @@ class InfeasiblePlanError(FieldscoutError, RuntimeError):
 
 class PlanCheckError(FieldscoutError, AssertionError):
     """A plan violates its task: a goal uncovered, a cost that does not add up, the budget."""
+
+
+class BudgetExceededError(FieldscoutError):
+    """A vehicle was asked to fly or observe beyond its budget (with its return reserve)."""
+
+
+class VehicleError(FieldscoutError, RuntimeError):
+    """The vehicle refused a command or a mission, or reported a fault; the message says which."""
+
+
+class LinkLostError(VehicleError):
+    """No message from the vehicle within the link timeout."""

@@ -1,4 +1,8 @@
-"""Figures: fields, estimated maps, uncertainty and flown paths, written as PNG files."""
+"""Figures: fields, estimated maps, uncertainty and flown paths, written as PNG files.
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects directly, never through pyplot:
+importing fieldscout does not switch the user's matplotlib backend, and no window opens.
+"""
 
 from __future__ import annotations
 
@@ -6,22 +10,35 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.colors import BoundaryNorm, ListedColormap
+from matplotlib.figure import Figure
 from numpy.typing import ArrayLike
 
+from ._io import open_output
 from .grid import FieldGrid
 
-__all__ = ["plot_class_map", "plot_path", "plot_scalar_map"]
+__all__ = ["new_figure", "plot_class_map", "plot_path", "plot_scalar_map", "save_figure"]
+
+
+def new_figure(figsize: tuple[float, float] = (7, 5), ncols: int = 1):
+    """A figure and its axes, with no pyplot state."""
+    fig = Figure(figsize=figsize)
+    axes = fig.subplots(1, ncols, squeeze=False)[0]
+    return fig, (axes[0] if ncols == 1 else axes)
+
+
+def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
+    """Save as PNG without following a symlink at ``path``."""
+    with open_output(path, "wb") as fh:
+        fig.savefig(fh, dpi=dpi, format="png")
+    return Path(path)
 
 _CLASS_COLOURS = ["#f7fcb9", "#addd8e", "#41ab5d", "#005a32", "#00331c", "#001a0e"]
 
 
 def _class_cmap(k: int) -> tuple[ListedColormap, BoundaryNorm]:
-    colours = _CLASS_COLOURS[:k] if k <= len(_CLASS_COLOURS) else plt.get_cmap("viridis", k).colors
+    colours = _CLASS_COLOURS[:k] if k <= len(_CLASS_COLOURS) else matplotlib.colormaps["viridis"].resampled(k).colors
     return ListedColormap(colours), BoundaryNorm(np.arange(k + 1) - 0.5, k)
 
 
@@ -36,7 +53,7 @@ def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int, mask:
         data = np.ma.masked_where(~np.asarray(mask, dtype=bool).reshape(grid.shape), data)
     img = ax.imshow(data, cmap=cmap, norm=norm,
                     extent=_extent(grid), interpolation="nearest")
-    cb = plt.colorbar(img, ax=ax, ticks=range(n_classes), fraction=0.046, pad=0.04)
+    cb = ax.figure.colorbar(img, ax=ax, ticks=range(n_classes), fraction=0.046, pad=0.04)
     cb.ax.set_yticklabels([f"class {k + 1}" for k in range(n_classes)])  # people count from 1
     ax.set_xlabel("x (m, along rows)")
     ax.set_ylabel("y (m)")
@@ -46,29 +63,25 @@ def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int, mask:
 def plot_class_map(classes: ArrayLike, grid: FieldGrid, n_classes: int, path: str | Path,
                    title: str = "", mask: ArrayLike | None = None) -> Path:
     """Draw a map of abundance classes (0..K-1, shown as "class 1..K") to ``path``."""
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = new_figure()
     _draw_classes(ax, grid, classes, n_classes, mask)
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)
 
 
 def plot_scalar_map(values: ArrayLike, grid: FieldGrid, path: str | Path, title: str = "",
                     label: str = "", vmin: float | None = None, vmax: float | None = None) -> Path:
     """Draw one number per plot (e.g. uncertainty 1 - max marginal) to ``path``."""
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = new_figure()
     img = ax.imshow(np.asarray(values, dtype=float).reshape(grid.shape), cmap="magma",
                     extent=_extent(grid), interpolation="nearest", vmin=vmin, vmax=vmax)
-    plt.colorbar(img, ax=ax, fraction=0.046, pad=0.04, label=label)
+    fig.colorbar(img, ax=ax, fraction=0.046, pad=0.04, label=label)
     ax.set_title(title)
     ax.set_xlabel("x (m, along rows)")
     ax.set_ylabel("y (m)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)
 
 
 def plot_path(classes: ArrayLike, grid: FieldGrid, n_classes: int, start: int,
@@ -76,7 +89,7 @@ def plot_path(classes: ArrayLike, grid: FieldGrid, n_classes: int, start: int,
               waypoints: Sequence[int] | None = None, mask: ArrayLike | None = None) -> Path:
     """The flown route over a class map, like the paper's Fig. 5: the square is the start,
     circles the observations, the stroke darkening as the mission advances."""
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = new_figure()
     _draw_classes(ax, grid, classes, n_classes, mask)
     route = [start, *(waypoints if waypoints is not None else observed)]
     xy = grid.centres_m(route)
@@ -93,6 +106,4 @@ def plot_path(classes: ArrayLike, grid: FieldGrid, n_classes: int, start: int,
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)

@@ -101,3 +101,63 @@ def test_a_bad_setting_leaves_a_finished_mission_untouched(tmp_path):
         out = cli("--strategy", "lattice", "--out", "done", *bad, cwd=tmp_path)
         assert out.returncode == 2, (bad, out.stderr)
     assert {p.name: p.read_bytes() for p in (tmp_path / "done").iterdir()} == before
+
+
+def test_a_cold_numba_cache_is_compile_time_not_decision_time(tmp_path):
+    """With an empty numba cache the first mission compiles every kernel: that time is reported
+    as compile_s, and the decisions stay fast (issue 12: decision_ms_max was 29 s)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cold-cache")}
+    out = cli("--out", "cold", cwd=tmp_path, env=env)
+    assert out.returncode == 0, out.stderr
+    s = json.loads((tmp_path / "cold" / "summary.json").read_text())
+    assert s["compile_s"] > 1.0  # it really compiled
+    assert s["compute_s"] < 5.0 and s["decision_ms_max"] < 1000
+
+
+def test_resume_refuses_a_swapped_truth(tmp_path):
+    args = ["--strategy", "replanning", "--seed", "3"]
+    d = tmp_path / "swap"
+    _kill_midway(args, d, tmp_path, min_lines=10)
+    truth = np.load(d / "truth.npy")
+    np.save(d / "truth.npy", np.roll(truth, 1, axis=1))
+    out = cli("--resume", "swap", cwd=tmp_path)
+    assert out.returncode == 2 and "not the journal of this mission" in out.stderr, out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_one_mission_folder_at_a_time(tmp_path):
+    from fieldscout._io import FolderLock
+
+    with FolderLock(tmp_path / "busy"):
+        out = cli("--out", "busy", cwd=tmp_path)
+    assert out.returncode == 2 and "another fieldscout command" in out.stderr
+    assert not (tmp_path / "busy" / "journal.jsonl").exists()
+
+
+def test_outputs_never_follow_a_planted_symlink(tmp_path):
+    target = tmp_path / "precious.txt"
+    target.write_text("keep me")
+    d = tmp_path / "linked"
+    d.mkdir()
+    (d / "trace.csv").symlink_to(target)
+    out = cli("--out", "linked", cwd=tmp_path)
+    assert out.returncode == 2 and "symbolic link" in out.stderr
+    assert target.read_text() == "keep me"
+
+
+def test_resume_of_a_field_mission_works_from_another_folder(tmp_path):
+    import shutil
+
+    ring = [[1.4500, 43.6000], [1.4506, 43.6002], [1.4504, 43.6006], [1.4498, 43.6004], [1.4500, 43.6000]]
+    (tmp_path / "here").mkdir()
+    (tmp_path / "here" / "f.geojson").write_text(json.dumps({"type": "Polygon", "coordinates": [ring]}))
+    args = ["--field", "f.geojson", "--strategy", "replanning", "--budget", "400"]
+    full = cli(*args, "--out", "full", cwd=tmp_path / "here")
+    assert full.returncode == 0, full.stderr
+    d = tmp_path / "here" / "full"
+    lines = (d / "journal.jsonl").read_text().splitlines()
+    (d / "summary.json").unlink()
+    (d / "journal.jsonl").write_text("\n".join(lines[: len(lines) // 2]) + "\n")
+    shutil.move(str(d), str(tmp_path / "moved"))
+    resumed = cli("--resume", str(tmp_path / "moved"), cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr

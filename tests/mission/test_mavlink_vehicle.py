@@ -10,8 +10,7 @@ import itertools
 
 import fieldscout as fs
 from fieldscout.geo import load_field
-from fieldscout.mission import paper_cost_model, read_journal, run_mission
-from fieldscout.mission.loop import default_launch
+from fieldscout.mission import default_launch, paper_cost_model, read_journal, run_mission
 from fieldscout.mission.mavlink_vehicle import LinkLostError, MavlinkVehicle
 
 from .mavlink_emulator import Emulator, free_port
@@ -79,7 +78,7 @@ def test_lost_link_raises_and_keeps_the_journal(field, tmp_path):
                         journal=tmp_path / "journal.jsonl", header={})
     finally:
         emu.close()
-    _, records = read_journal(tmp_path / "journal.jsonl")
+    records = read_journal(tmp_path / "journal.jsonl").observations
     assert 1 <= len(records) <= 6
 
 

@@ -151,19 +151,17 @@ def write_report(records: Sequence[dict[str, Any]], out: str | Path, *, strategi
 
 
 def _figure_quality(records, path: Path, strategies, budget, energy) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..plotting import new_figure, save_figure
 
     key = "energy_j" if energy else "distance_m"
     models = sorted({r["model"] for r in records})
-    fig, axes = plt.subplots(1, len(models), figsize=(6.5 * len(models), 4.5), squeeze=False)
+    fig, axes = new_figure((6.5 * len(models), 4.5), ncols=len(models))
+    axes = np.atleast_1d(axes)
     top = max(max(r["curve"][key]) for r in records) if records else 1.0
     top = max(top, budget) * 1.05 if np.isfinite(budget) else top * 1.05
     grid = np.linspace(0, top, 300)
     styles = {"replanning": "-", "greedy": ":", "greedy-constrained": "--", "lattice": "-.", "random": (0, (1, 3))}
-    for ax, model in zip(axes[0], models, strict=True):
+    for ax, model in zip(axes, models, strict=True):
         for s in strategies:
             recs = [r for r in records if r["model"] == model and r["strategy"] == s]
             if not recs:
@@ -184,9 +182,7 @@ def _figure_quality(records, path: Path, strategies, budget, energy) -> Path:
         ax.legend(fontsize=8, loc="lower right")
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _figure_path(records, path: Path, fields, plot_size, n_classes, strategies) -> Path | None:

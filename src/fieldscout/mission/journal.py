@@ -1,23 +1,27 @@
 """The mission journal: an append-only JSON-lines file, flushed and synced line by line.
 
-The first line is the mission's header (its configuration), each further line one
-observation. A crash can only cut the last line short; :func:`read_journal` drops such a line
-and :meth:`Journal.open_for_resume` cuts it off the file before appending again.
+The first line is the mission's header: its configuration and the fingerprints of the field it
+flies (the truth, when simulated) and of the prior, so that a journal is never replayed against
+another field. Each further line is a plan (with the prior's parameters when the mission learns)
+or an observation. A crash can only cut the last line short; :func:`read_journal` drops such a
+line and a resumed :class:`Journal` cuts it off the file before appending again.
 """
 
 from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .._io import read_text
-from ..errors import InputError
+from .._io import open_output, read_text
+from ..errors import InputError, JournalMismatchError
+from .observers import ObservationEvent, PlanEvent
 
-__all__ = ["Journal", "read_journal"]
+__all__ = ["JOURNAL_VERSION", "Journal", "JournalContents", "JournalWriter", "read_journal"]
 
-JOURNAL_VERSION = 1
+JOURNAL_VERSION = 2
 
 
 class Journal:
@@ -27,12 +31,12 @@ class Journal:
         self.path = Path(path)
         if resume:
             _truncate_partial_line(self.path)
-            self._fh = open(self.path, "a", encoding="utf-8")
+            self._fh = open_output(self.path, "a")
         else:
             if header is None:
                 raise InputError("a new journal needs a header")
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(self.path, "w", encoding="utf-8")
+            self._fh = open_output(self.path, "w")
             self.append({"type": "header", "version": JOURNAL_VERSION, **header})
 
     def append(self, record: dict[str, Any]) -> None:
@@ -59,8 +63,17 @@ def _truncate_partial_line(path: Path) -> None:
             fh.truncate(cut)
 
 
-def read_journal(path: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """``(header, observation records)`` of a journal; a truncated last line is ignored."""
+@dataclass
+class JournalContents:
+    """A journal read back: its header, its plan records and its observation records."""
+
+    header: dict[str, Any]
+    observations: list[dict[str, Any]] = field(default_factory=list)
+    plans: list[dict[str, Any]] = field(default_factory=list)
+
+
+def read_journal(path: str | Path) -> JournalContents:
+    """Read a journal; a truncated last line is ignored, anything else malformed is an error."""
     p = Path(path)
     text = read_text(p, "journal")
     # a last line without its newline was cut by a crash: it is ignored here and cut off by
@@ -69,16 +82,76 @@ def read_journal(path: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]
     records = []
     for number, line in enumerate(complete, start=1):
         try:
-            records.append(json.loads(line))
-        except json.JSONDecodeError:
+            rec = json.loads(line)
+        except (json.JSONDecodeError, RecursionError, ValueError):
             raise InputError(f"{p}: line {number} is not valid JSON; the journal is corrupt") from None
+        if not isinstance(rec, dict):
+            raise InputError(f"{p}: line {number} is not a journal record")
+        records.append(rec)
     if not records or records[0].get("type") != "header":
         raise InputError(f"{p}: the journal has no header line")
     header = records[0]
     if header.get("version") != JOURNAL_VERSION:
         raise InputError(f"{p}: journal version {header.get('version')!r}, expected {JOURNAL_VERSION}")
-    obs = [r for r in records[1:] if r.get("type") == "observation"]
-    for i, r in enumerate(obs):
-        if r.get("step") != i or not isinstance(r.get("plot"), int) or not isinstance(r.get("observed"), int):
-            raise InputError(f"{p}: observation record {i} is malformed")
-    return header, obs
+    if not isinstance(header.get("mission"), dict):
+        raise InputError(f"{p}: the journal header has no mission configuration")
+    out = JournalContents(header)
+    for number, r in enumerate(records[1:], start=2):
+        kind = r.get("type")
+        if kind == "observation":
+            i = len(out.observations)
+            ok = (r.get("step") == i and _is_int(r.get("plot")) and _is_int(r.get("observed"))
+                  and _is_number(r.get("distance_m")) and _is_number(r.get("energy_j")))
+            if not ok:
+                raise InputError(f"{p}: line {number}: observation record {i} is malformed")
+            out.observations.append(r)
+        elif kind == "plan":
+            if not _is_int(r.get("step")) or not isinstance(r.get("plots"), list):
+                raise InputError(f"{p}: line {number}: plan record is malformed")
+            out.plans.append(r)
+        else:
+            raise InputError(f"{p}: line {number}: unknown record type {kind!r}")
+    return out
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and v == v
+
+
+class JournalWriter:
+    """A mission observer that journals each plan and observation as it happens.
+
+    On resume it is given what the journal already holds: the replayed events are not written
+    again, and each replayed plan's prior is compared with the journaled one (a resumed mission
+    must re-learn exactly the same parameters).
+    """
+
+    def __init__(self, journal: Journal, replayed: JournalContents | None = None):
+        self.journal = journal
+        self.skip_observations = len(replayed.observations) if replayed else 0
+        self.old_plans = list(replayed.plans) if replayed else []
+
+    def on_plan(self, e: PlanEvent) -> None:
+        if e.index < len(self.old_plans):
+            old = self.old_plans[e.index]
+            if old.get("step") != e.step or old.get("prior") != e.prior:
+                raise JournalMismatchError(
+                    f"plan {e.index} of the journal was made after {old.get('step')} photos with prior "
+                    f"{old.get('prior')}; this mission plans after {e.step} with {e.prior}: "
+                    "it is not the journal of this mission")
+            return
+        self.journal.append({"type": "plan", "index": e.index, "step": e.step, "plots": list(e.plots),
+                             "prior": e.prior})
+
+    def on_observation(self, e: ObservationEvent) -> None:
+        if e.step < self.skip_observations:
+            return
+        self.journal.append({"type": "observation", "step": e.step, "plot": e.plot, "observed": e.observed,
+                             "expected": e.expected, "distance_m": e.distance_m, "energy_j": e.energy_j})
+
+    def close(self) -> None:
+        self.journal.close()

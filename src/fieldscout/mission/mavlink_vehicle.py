@@ -18,18 +18,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import FieldscoutError
+from ..costs import CostModel, affordable
+from ..errors import BudgetExceededError, LinkLostError, VehicleError
 from ..geo.field import GeoField
-from .costs import CostModel
-from .vehicle import BudgetExceededError, VehicleAccounts
+from .vehicle import VehicleAccounts
 
 __all__ = ["LinkLostError", "MavlinkVehicle"]
 
 EARTH_RADIUS_M = 6_371_000.0
-
-
-class LinkLostError(FieldscoutError):
-    """No MAVLink message from the vehicle within the link timeout."""
 
 
 def _metres(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
@@ -69,7 +65,7 @@ class MavlinkVehicle(VehicleAccounts):
                  target_component: int = 1):
         from pymavlink import mavutil
 
-        super().__init__(cost_model, budget, launch)
+        super().__init__(field.grid, cost_model, budget, launch)
         self.field = field
         self.altitude_m = altitude_m
         self.hold_s = hold_s
@@ -148,7 +144,7 @@ class MavlinkVehicle(VehicleAccounts):
                 return False  # no reply: the caller resends MISSION_COUNT
             if msg.get_type() == "MISSION_ACK":
                 if msg.type != m.MAV_MISSION_ACCEPTED:
-                    raise FieldscoutError(f"the vehicle rejected the mission (MAV_MISSION_RESULT {msg.type})")
+                    raise VehicleError(f"the vehicle rejected the mission (MAV_MISSION_RESULT {msg.type})")
                 return True
             seq = msg.seq
             if not 0 <= seq < len(items):
@@ -175,10 +171,8 @@ class MavlinkVehicle(VehicleAccounts):
 
     def fly_to(self, plot: int) -> tuple[float, float]:
         plot = int(plot)
-        leg = float(self.field.grid.distance_m(self._position, plot, self.cost_model.metric))
-        reserve = (self.cost_model.budget_per_m * float(self.field.grid.distance_m(plot, self._launch, "euclidean"))
-                   if self.cost_model.return_to_launch else 0.0)
-        if self.cost_model.budget_per_m * leg + reserve > self.remaining_budget + 1e-9:
+        if not affordable(self.cost_model, self.grid, self._position, plot, self._launch, self.remaining_budget,
+                          photos=1):
             self.return_to_launch()
             raise BudgetExceededError(f"flying to plot {plot} would spend the return reserve; returning to launch")
         if plot not in self._plan:

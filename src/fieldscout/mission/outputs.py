@@ -8,9 +8,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .loop import TRACE_COLUMNS, MissionResult
+from .._io import open_output, write_text
+from .mission import MissionResult
+from .observers import TRACE_COLUMNS
 
 __all__ = ["write_mission_outputs"]
+
+
+def _cell(value: object) -> object:
+    if value is None:
+        return ""
+    if isinstance(value, dict):  # the prior's parameters: one JSON cell
+        return json.dumps(value, separators=(",", ":"))
+    return value
 
 
 def write_mission_outputs(result: MissionResult, out: Path) -> list[Path]:
@@ -22,11 +32,11 @@ def write_mission_outputs(result: MissionResult, out: Path) -> list[Path]:
     grid = model.grid
     k = model.n_classes
     written = []
-    with open(out / "trace.csv", "w", newline="", encoding="utf-8") as fh:
+    with open_output(out / "trace.csv") as fh:
         w = csv.DictWriter(fh, fieldnames=list(TRACE_COLUMNS))
         w.writeheader()
         for row in result.trace:
-            w.writerow({c: ("" if row[c] is None else row[c]) for c in TRACE_COLUMNS})
+            w.writerow({c: _cell(row[c]) for c in TRACE_COLUMNS})
     written.append(out / "trace.csv")
     s = result.summary
     title = f"{s['strategy']} on {s['model'].upper()}, {s['cost_model']} cost model"
@@ -44,6 +54,6 @@ def write_mission_outputs(result: MissionResult, out: Path) -> list[Path]:
                              f"{title}: {s['observations']} observations, {s['distance_m']:.0f} m",
                              mask=model.mask))
     summary = {k_: (float(v) if isinstance(v, np.floating) else v) for k_, v in s.items()}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     written.append(out / "summary.json")
     return written

@@ -1,27 +1,28 @@
-"""The UAV and its camera as two small protocols, and the simulator that stands in for both.
+"""The UAV and its camera as small protocols, and the simulator that stands in for both.
 
 A mission talks to any vehicle and sensor through :class:`Vehicle` and :class:`Sensor`; the
 simulator (:class:`SimulatedUAV`, :class:`TruthSensor`, :class:`NoisySensor`) is the reference
-implementation, and :func:`check_vehicle` is the conformance test any real vehicle must pass.
+implementation, and :mod:`fieldscout.mission.conformance` holds the checks any real one must
+pass. A vehicle that flies whole plans (a real autopilot) also implements
+:class:`PlanFollower`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from types import TracebackType
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import FieldscoutError, InputError
+from ..costs import CostModel, affordable
+from ..errors import BudgetExceededError, InputError
 from ..grid import FieldGrid
-from .costs import CostModel
+from ..validation import check_number
 
-__all__ = ["BudgetExceededError", "NoisySensor", "Sensor", "SimulatedUAV", "TruthSensor", "Vehicle",
-           "VehicleAccounts", "check_vehicle"]
-
-
-class BudgetExceededError(FieldscoutError):
-    """A vehicle was asked to fly or observe beyond its budget (with its return reserve)."""
+__all__ = ["NoisySensor", "PlanFollower", "Sensor", "SimulatedUAV", "TruthSensor", "Vehicle",
+           "VehicleAccounts", "symmetric_confusion"]
 
 
 @runtime_checkable
@@ -30,6 +31,8 @@ class Vehicle(Protocol):
 
     Positions are plot indices of the mission's :class:`~fieldscout.grid.FieldGrid`; distances
     are metres along the flown path; energy is joules; the budget is in the cost model's unit.
+    Every vehicle keeps the budget rule of :func:`fieldscout.costs.affordable`: it never flies a
+    leg or takes a photo after which the way home (when the cost model keeps it) no longer fits.
     """
 
     @property
@@ -54,13 +57,14 @@ class Vehicle(Protocol):
 
     @property
     def remaining_budget(self) -> float:
-        """Budget left, in the cost model's unit (return reserve not deducted)."""
+        """Budget left, in the cost model's unit (the return reserve not deducted)."""
         ...
 
     def fly_to(self, plot: int) -> tuple[float, float]:
         """Fly to ``plot``; return ``(metres, joules)`` of the leg.
 
-        Raises :class:`BudgetExceededError` if the leg would overdraw the budget.
+        Raises :class:`~fieldscout.errors.BudgetExceededError` if the leg would leave too little
+        budget to get home.
         """
         ...
 
@@ -70,6 +74,15 @@ class Vehicle(Protocol):
 
     def restore(self, position: int, distance_m: float, energy_j: float, observations: int) -> None:
         """Take over the state of an interrupted mission (resume), without flying."""
+        ...
+
+
+@runtime_checkable
+class PlanFollower(Protocol):
+    """A vehicle that takes each (re)plan whole, as a real autopilot flies an uploaded mission."""
+
+    def follow_plan(self, plots: Sequence[int]) -> None:
+        """The plots the mission will observe next, in order (it may still drop some)."""
         ...
 
 
@@ -87,14 +100,14 @@ class Sensor(Protocol):
 
 
 class VehicleAccounts:
-    """The bookkeeping every vehicle shares: where it is, what it has spent, what is left."""
+    """The bookkeeping every vehicle shares: where it is, what it has spent, what is left, and
+    the budget rule (:func:`fieldscout.costs.affordable`) checked before each leg and photo."""
 
-    def __init__(self, cost_model: CostModel, budget: float, launch: int):
-        if budget != budget or budget < 0:
-            raise InputError(f"budget must be a non-negative number, got {budget!r}")
+    def __init__(self, grid: FieldGrid, cost_model: CostModel, budget: float, launch: int):
+        self.grid = grid
         self.cost_model = cost_model
-        self.budget = float(budget)
-        self._launch = int(launch)
+        self.budget = check_number(budget, "budget", minimum=0.0)
+        self._launch = int(grid.check_plots(launch, "launch plot"))
         self._position = self._launch
         self._distance = 0.0
         self._energy = 0.0
@@ -125,33 +138,51 @@ class VehicleAccounts:
         return self.budget - self.cost_model.budget_use(self._distance, self._observations)
 
     def restore(self, position: int, distance_m: float, energy_j: float, observations: int) -> None:
-        self._position = int(position)
+        self._position = int(self.grid.check_plots(position, "restored position"))
         self._distance = float(distance_m)
         self._energy = float(energy_j)
         self._observations = int(observations)
 
+    def can_fly_to(self, plot: int) -> bool:
+        """The leg to ``plot`` fits with the way home from there kept in reserve."""
+        return bool(affordable(self.cost_model, self.grid, self._position, plot, self._launch,
+                               self.remaining_budget, photos=0))
+
+    def can_observe(self) -> bool:
+        """One photo here fits with the way home kept in reserve."""
+        return bool(affordable(self.cost_model, self.grid, self._position, self._position, self._launch,
+                               self.remaining_budget, photos=1))
+
     def _charge_observation(self) -> float:
+        if not self.can_observe():
+            raise BudgetExceededError(f"a photo at plot {self._position} would spend the return reserve")
         self._observations += 1
         joules = self.cost_model.energy_per_observation_j
         self._energy += joules
         return joules
 
+    def close(self) -> None:
+        """Release the link to the vehicle (nothing to do for a simulator)."""
+
+    def __enter__(self) -> VehicleAccounts:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
 
 class SimulatedUAV(VehicleAccounts):
     """A simulated UAV: moves instantly and keeps exact accounts under a cost model."""
-
-    def __init__(self, grid: FieldGrid, cost_model: CostModel, budget: float, launch: int):
-        super().__init__(cost_model, budget, int(grid.check_plots(launch, "launch plot")))
-        self.grid = grid
 
     def leg_m(self, a: int, b: int) -> float:
         return float(self.grid.distance_m(a, b, self.cost_model.metric))
 
     def fly_to(self, plot: int) -> tuple[float, float]:
         plot = int(self.grid.check_plots(plot, "destination plot"))
+        if not self.can_fly_to(plot):
+            raise BudgetExceededError(f"flying to plot {plot} would spend the return reserve")
         metres = self.leg_m(self._position, plot)
-        if self.cost_model.budget_per_m * metres > self.remaining_budget + 1e-9:
-            raise BudgetExceededError(f"flying {metres:.1f} m to plot {plot} exceeds the remaining budget")
         joules = self.cost_model.energy_per_m_j * metres
         self._position = plot
         self._distance += metres
@@ -159,8 +190,6 @@ class SimulatedUAV(VehicleAccounts):
         return metres, joules
 
     def hover_for_observation(self) -> float:
-        if self.cost_model.budget_per_observation > self.remaining_budget + 1e-9:
-            raise BudgetExceededError("an observation exceeds the remaining budget")
         return self._charge_observation()
 
 
@@ -201,14 +230,7 @@ class NoisySensor:
     def symmetric(cls, truth: ArrayLike, n_classes: int, error_rate: float, seed: int = 0) -> NoisySensor:
         """Right with probability ``1 - error_rate``, else an adjacent class (errors between
         neighbouring abundance classes are what a classifier makes)."""
-        if not 0 <= error_rate < 1:
-            raise InputError(f"error rate must lie in [0, 1), got {error_rate!r}")
-        c = np.eye(n_classes) * (1 - error_rate)
-        for k in range(n_classes):
-            nb = [j for j in (k - 1, k + 1) if 0 <= j < n_classes]
-            for j in nb:
-                c[k, j] += error_rate / len(nb)
-        return cls(truth, c, seed)
+        return cls(truth, symmetric_confusion(n_classes, error_rate), seed)
 
     def observe(self, plot: int) -> int:
         plot = int(plot)
@@ -221,23 +243,13 @@ class NoisySensor:
         return self.confusion[:, int(observed)].copy()
 
 
-def check_vehicle(vehicle: Vehicle, grid: FieldGrid) -> None:
-    """Conformance of a :class:`Vehicle`: raises ``AssertionError`` naming the first fault.
+def symmetric_confusion(n_classes: int, error_rate: float) -> NDArray[np.float64]:
+    """``P(see j | true k)``: right with probability ``1 - error_rate``, else an adjacent class."""
+    rate = check_number(error_rate, "error rate", minimum=0.0, maximum=1.0, include_maximum=False)
+    c = np.eye(n_classes) * (1 - rate)
+    for k in range(n_classes):
+        nb = [j for j in (k - 1, k + 1) if 0 <= j < n_classes]
+        for j in nb:
+            c[k, j] += rate / len(nb)
+    return c
 
-    Flies one adjacent step and back, observing once, and checks the accounts.
-    """
-    assert isinstance(vehicle, Vehicle), "does not implement the Vehicle protocol"
-    start = vehicle.position
-    assert 0 <= start < grid.n_plots, f"position {start} outside the grid"
-    before_d, before_e, before_b = vehicle.distance_m, vehicle.energy_j, vehicle.remaining_budget
-    nb = int(grid.neighbours(start)[0])
-    metres, joules = vehicle.fly_to(nb)
-    assert vehicle.position == nb, "fly_to did not move the vehicle"
-    assert abs(metres - grid.plot_size_m) < 1e-6 * grid.plot_size_m + 0.5, f"adjacent leg measured {metres} m"
-    assert joules >= 0 and vehicle.energy_j >= before_e, "energy must not decrease"
-    assert abs(vehicle.distance_m - before_d - metres) < 1e-6 + 0.5, "distance_m does not add up"
-    e = vehicle.hover_for_observation()
-    assert e >= 0, "observation energy must be >= 0"
-    vehicle.fly_to(start)
-    assert vehicle.position == start
-    assert vehicle.remaining_budget <= before_b + 1e-9, "remaining budget grew while flying"

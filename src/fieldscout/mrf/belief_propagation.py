@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import ConvergenceError, InputError
+from ..errors import ConvergenceError, ConvergenceWarning, InputError
 from ..grid import FieldGrid
 from . import _kernels
 from .model import PairwiseMRF
@@ -299,7 +299,7 @@ def _converge(phi, start, model, opts):
         if opts.on_nonconvergence == "raise":
             raise ConvergenceError(msg)
         if opts.on_nonconvergence == "warn":
-            warnings.warn(msg, RuntimeWarning, stacklevel=4)
+            warnings.warn(msg, ConvergenceWarning, stacklevel=4)
     return msgs, total, res, converged, damping
 
 

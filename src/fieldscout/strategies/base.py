@@ -1,41 +1,51 @@
-"""What every strategy sees (:class:`MissionView`) and answers (:class:`Strategy`)."""
+"""What every strategy sees (:class:`MissionView`) and answers (:class:`Strategy`).
+
+A strategy is configured once (its constructor takes only settings) and flies any number of
+missions: :meth:`Strategy.start` is called at the beginning of each one and creates that
+mission's state, in attributes named with a trailing underscore (scikit-learn style).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..costs import CostModel, affordable
 from ..grid import FieldGrid
-from ..mission.costs import CostModel
 from ..mrf.belief_propagation import Posterior
 from ..mrf.model import PairwiseMRF
 from ..planning import NavigationTask
 from ..quality import DEFAULT_GAIN_RADIUS_M, expected_gain, update_expected_gain
 
-__all__ = ["GainTracker", "MissionView", "Strategy"]
+__all__ = ["GainTracker", "MissionView", "Strategy", "StrategyBase"]
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class MissionView:
-    """The mission state a strategy decides from (read it, do not change it).
+    """The mission as a strategy sees it at one decision (a snapshot; the mission makes a new one
+    for each call).
 
     Attributes
     ----------
-    grid, model : the field and its prior
+    grid : FieldGrid
+    model : PairwiseMRF
+        The prior the beliefs come from (re-estimated in flight when the mission learns).
     posterior : Posterior
         Beliefs given every observation so far.
     position, launch : int
         The UAV's plot now, and its launch plot.
     remaining_budget : float
-        In the cost model's unit (return reserve not deducted).
+        In the cost model's unit, as the vehicle reports it (return reserve not deducted).
     cost_model : CostModel
     max_observations : int
         The sampling limit.
     rng : numpy.random.Generator
-        The mission's generator, for randomised strategies.
+        The mission's generator, for randomised strategies (the same object all mission long).
+    observations : tuple of int
+        Plots observed so far, in order.
     """
 
     grid: FieldGrid
@@ -47,7 +57,7 @@ class MissionView:
     cost_model: CostModel
     max_observations: int
     rng: np.random.Generator
-    observations: list[int] = field(default_factory=list)
+    observations: tuple[int, ...] = ()
 
     @property
     def n_observed(self) -> int:
@@ -61,21 +71,19 @@ class MissionView:
         return self.posterior.observed_mask
 
     def affordable_mask(self) -> NDArray[np.bool_]:
-        """Plots that can be flown to and observed now with the return reserve kept."""
-        g, cm = self.grid, self.cost_model
-        plots = np.arange(g.n_plots)
-        leg = g.distance_m(self.position, plots, cm.metric)
-        need = cm.budget_per_m * leg + cm.budget_per_observation
-        if cm.return_to_launch:
-            need = need + cm.budget_per_m * g.distance_m(plots, self.launch, cm.metric)
-        return (need <= self.remaining_budget + 1e-9) & self.model.mask
+        """Plots inside the field that can be flown to and photographed now with the way home
+        kept (:func:`fieldscout.costs.affordable`)."""
+        plots = np.arange(self.grid.n_plots)
+        ok = affordable(self.cost_model, self.grid, self.position, plots, self.launch, self.remaining_budget)
+        return ok & self.model.mask
 
     def navigation_task(self, goals: list[int], values: list[float] | None = None,
                         coverage: str = "neighbours") -> NavigationTask:
-        """The planning task of visiting ``goals`` from here under the remaining budget."""
+        """The planning task of visiting ``goals`` from here under the remaining budget, with the
+        return leg when the cost model keeps it: the same rule as :meth:`affordable_mask`."""
         cm = self.cost_model
         return NavigationTask(
-            grid=self.grid, start=self.position, goals=goals, values=values, coverage=coverage,
+            grid=self.grid, start=self.position, goals=goals, values=values, coverage=coverage,  # type: ignore[arg-type]
             metric=cm.metric, cost_per_m=cm.planning_cost_per_m_for(self.grid),
             observe_cost=cm.planning_observe_cost, budget=max(self.remaining_budget, 0.0),
             budget_per_m=cm.budget_per_m, budget_per_observation=cm.budget_per_observation,
@@ -87,12 +95,17 @@ class MissionView:
 class Strategy(Protocol):
     """Decides which plots to observe next, and in which order.
 
-    The mission calls :meth:`next_plots` for a plan, flies it observation by observation, and
-    calls :meth:`observed` after each; when that returns ``True`` the rest of the plan is
-    dropped and :meth:`next_plots` is asked again. An empty plan ends the mission.
+    The mission calls :meth:`start` once, then :meth:`next_plots` for a plan, flies it
+    observation by observation, and calls :meth:`observed` after each; when that returns
+    ``True`` the rest of the plan is dropped and :meth:`next_plots` is asked again. An empty
+    plan ends the mission.
     """
 
     name: str
+
+    def start(self, view: MissionView) -> None:
+        """Forget any earlier mission and create this one's state."""
+        ...
 
     def next_plots(self, view: MissionView) -> list[int]:
         """The plots to observe next, in flight order; ``[]`` when nothing is worth it."""
@@ -104,8 +117,31 @@ class Strategy(Protocol):
 
     @property
     def replans(self) -> int:
-        """Replanning episodes so far (plans after the first)."""
+        """Replanning episodes so far in this mission (plans after the first)."""
         ...
+
+    def outcome(self) -> dict[str, Any]:
+        """What the strategy decided that a user should see in ``summary.json`` (JSON-able)."""
+        ...
+
+
+class StrategyBase:
+    """Defaults for strategies that neither replan nor report anything."""
+
+    name = "base"
+
+    def start(self, view: MissionView) -> None:
+        pass
+
+    def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
+        return False
+
+    @property
+    def replans(self) -> int:
+        return 0
+
+    def outcome(self) -> dict[str, Any]:
+        return {}
 
 
 class GainTracker:
@@ -128,10 +164,12 @@ class GainTracker:
         return self._posterior is posterior
 
     def current(self, posterior: Posterior) -> NDArray[np.float64]:
-        """Gains for ``posterior``: a full map the first time, an incremental update after."""
-        if self.gains is None or self._posterior is None:
+        """Gains for ``posterior``: a full map the first time (or when the model changed, as
+        when the mission re-estimates its prior), an incremental update after."""
+        if self.gains is None or self._posterior is None or self._posterior.model is not posterior.model:
             return self.full(posterior)
         if posterior is not self._posterior:
             self.gains = update_expected_gain(self.gains, self._posterior, posterior, self.radius_m)
             self._posterior = posterior
         return self.gains
+

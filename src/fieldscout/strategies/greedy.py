@@ -11,28 +11,34 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import GainTracker, MissionView
+from ..validation import check_number
+from .base import GainTracker, MissionView, StrategyBase
 
 __all__ = ["Greedy", "GreedyConstrained"]
 
 
-class Greedy:
-    """Myopic: the single best plot by expected gain, every step."""
+class Greedy(StrategyBase):
+    """Myopic: the single best plot by expected gain, every step.
+
+    Parameters
+    ----------
+    radius_m : float
+        Eq. 4's radius (12 m).
+    """
 
     name = "greedy"
     exclude_neighbours = False
 
     def __init__(self, radius_m: float = 12.0):
-        self.tracker = GainTracker(radius_m)
+        self.radius_m = check_number(radius_m, "radius_m", minimum=0.0)
 
-    @property
-    def replans(self) -> int:
-        return 0
+    def start(self, view: MissionView) -> None:
+        self.tracker_ = GainTracker(self.radius_m)
 
     def next_plots(self, view: MissionView) -> list[int]:
         if view.left_to_observe <= 0:
             return []
-        gains = self.tracker.current(view.posterior)
+        gains = self.tracker_.current(view.posterior)
         ok = np.isfinite(gains) & view.affordable_mask()
         observed = view.observed_mask()
         if self.exclude_neighbours and observed.any():
@@ -41,9 +47,6 @@ class Greedy:
         if cand.size == 0:
             return []
         return [int(cand[np.argmax(gains[cand])])]
-
-    def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
-        return False
 
 
 class GreedyConstrained(Greedy):

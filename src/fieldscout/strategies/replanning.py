@@ -24,13 +24,15 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..planning import PLANNERS
 from ..planning import plan as plan_route
-from .base import GainTracker, MissionView
+from ..validation import check_integer, check_number
+from .base import GainTracker, MissionView, StrategyBase
 
 __all__ = ["Replanning"]
 
 
-class Replanning:
+class Replanning(StrategyBase):
     """The paper's replanning strategy (Algorithms 1-2).
 
     Parameters
@@ -58,28 +60,34 @@ class Replanning:
     def __init__(self, n_goals: int | None = None, threshold_per_goal: float = 0.6,
                  threshold: float | None = None, radius_m: float = 12.0, planner: str = "auto",
                  refresh_gains: str = "on_replan", relax_when_exhausted: bool = True):
-        if n_goals is not None and n_goals < 1:
-            raise InputError(f"n_goals must be >= 1, got {n_goals!r}")
-        if threshold_per_goal < 0 or (threshold is not None and threshold < 0):
-            raise InputError("the replanning threshold must be >= 0")
+        if n_goals is not None:
+            n_goals = check_integer(n_goals, "n_goals", minimum=1)
+        self.n_goals = n_goals
+        self.threshold_per_goal = check_number(threshold_per_goal, "threshold_per_goal", minimum=0.0)
+        self.threshold = None if threshold is None else check_number(threshold, "threshold", minimum=0.0)
+        self.radius_m = check_number(radius_m, "radius_m", minimum=0.0)
+        if planner not in ("auto", *PLANNERS):
+            raise InputError(f"unknown planner {planner!r}; choose from auto, {', '.join(sorted(PLANNERS))}")
+        self.planner = planner
         if refresh_gains not in ("on_replan", "always"):
             raise InputError(f"refresh_gains must be 'on_replan' or 'always', got {refresh_gains!r}")
-        self.n_goals = n_goals
-        self.threshold_per_goal = float(threshold_per_goal)
-        self.threshold = threshold
-        self.planner = planner
         self.refresh_gains = refresh_gains
-        self.relax_when_exhausted = relax_when_exhausted
-        self.relaxed = False
-        self.tracker = GainTracker(radius_m)
-        self.episodes = 0
-        self.deviation = 0.0
-        self._plan_threshold = np.inf
-        self._stale = True
+        self.relax_when_exhausted = bool(relax_when_exhausted)
+
+    def start(self, view: MissionView) -> None:
+        self.tracker_ = GainTracker(self.radius_m)
+        self.relaxed_ = False
+        self.episodes_ = 0
+        self.deviation_ = 0.0
+        self.plan_threshold_ = np.inf
+        self.stale_ = True
 
     @property
     def replans(self) -> int:
-        return max(self.episodes - 1, 0)
+        return max(getattr(self, "episodes_", 0) - 1, 0)
+
+    def outcome(self) -> dict[str, object]:
+        return {"relaxed_neighbour_rule": getattr(self, "relaxed_", False)}
 
     def _goals(self, view: MissionView, gains: np.ndarray) -> tuple[list[int], list[float]]:
         n = self.n_goals or max(1, round(0.05 * int(view.model.mask.sum())))
@@ -87,12 +95,12 @@ class Replanning:
         observed = view.observed_mask()
         # the map may be stale: plots observed since it was computed still carry a gain there
         ok = np.isfinite(gains) & (gains > 1e-9) & view.affordable_mask() & ~observed
-        if observed.any() and not self.relaxed:
+        if observed.any() and not self.relaxed_:
             apart = ok & ~view.grid.neighbour_mask(np.flatnonzero(observed))
             if apart.any() or not self.relax_when_exhausted:
                 ok = apart
             else:
-                self.relaxed = True  # from now on plots next to observed ones are goals too
+                self.relaxed_ = True  # from now on plots next to observed ones are goals too
         cand = np.flatnonzero(ok)
         if cand.size == 0 or n <= 0:
             return [], []
@@ -102,31 +110,31 @@ class Replanning:
     def next_plots(self, view: MissionView) -> list[int]:
         if view.left_to_observe <= 0:
             return []
-        if self._stale or self.refresh_gains == "always":
-            gains = self.tracker.full(view.posterior)
-            self._stale = False
+        if self.stale_ or self.refresh_gains == "always":
+            gains = self.tracker_.full(view.posterior)
+            self.stale_ = False
         else:
-            gains = self.tracker.gains
+            gains = self.tracker_.gains
         goals, values = self._goals(view, gains)
-        if not goals and self.tracker.computations and not self.tracker.is_for(view.posterior):
-            gains = self.tracker.full(view.posterior)  # the stale map ran dry: look again
+        if not goals and self.tracker_.computations and not self.tracker_.is_for(view.posterior):
+            gains = self.tracker_.full(view.posterior)  # the stale map ran dry: look again
             goals, values = self._goals(view, gains)
         if not goals:
             return []
         # neighbour coverage could "cover" a goal from an observed plot once plots touch
-        task = view.navigation_task(goals, values, coverage="self" if self.relaxed else "neighbours")
+        task = view.navigation_task(goals, values, coverage="self" if self.relaxed_ else "neighbours")
         route = plan_route(task, self.planner)
         if route.is_empty:
             return []
-        self.episodes += 1
-        self.deviation = 0.0
-        self._plan_threshold = (self.threshold if self.threshold is not None
+        self.episodes_ += 1
+        self.deviation_ = 0.0
+        self.plan_threshold_ = (self.threshold if self.threshold is not None
                                 else self.threshold_per_goal * len(goals))
         return list(route.observations)
 
     def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
-        self.deviation += abs(int(observed) - int(expected))
-        if self.deviation > self._plan_threshold:
-            self._stale = True
+        self.deviation_ += abs(int(observed) - int(expected))
+        if self.deviation_ > self.plan_threshold_:
+            self.stale_ = True
             return True
         return False

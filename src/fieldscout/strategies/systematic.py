@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..planning import plan as plan_route
-from .base import MissionView
+from .base import MissionView, StrategyBase
 
 __all__ = ["LATTICES", "Lattice", "RandomDesign", "lattice_plots"]
 
@@ -50,7 +50,7 @@ def lattice_plots(rows: int, cols: int, design: str, start_row: int = 0) -> list
     return out
 
 
-class Lattice:
+class Lattice(StrategyBase):
     """Fly the densest regular design that fits (or the one named by ``design``)."""
 
     name = "lattice"
@@ -59,12 +59,13 @@ class Lattice:
         if design != "auto" and design not in LATTICES:
             raise InputError(f"unknown lattice design {design!r}; choose from auto, {', '.join(LATTICES)}")
         self.design = design
-        self.chosen: str | None = None
-        self._done = False
 
-    @property
-    def replans(self) -> int:
-        return 0
+    def start(self, view: MissionView) -> None:
+        self.design_: str | None = None
+        self.done_ = False
+
+    def outcome(self) -> dict[str, object]:
+        return {"design": getattr(self, "design_", None)}
 
     def _fits(self, view: MissionView, plots: list[int]) -> bool:
         cm = view.cost_model
@@ -73,9 +74,9 @@ class Lattice:
         return cm.budget_use(metres, len(plots)) <= view.remaining_budget + 1e-9
 
     def next_plots(self, view: MissionView) -> list[int]:
-        if self._done:
+        if self.done_:
             return []
-        self._done = True
+        self.done_ = True
         rows, cols = view.grid.shape
         start_row = view.grid.rowcol(view.position)[0]
         names = list(LATTICES) if self.design == "auto" else [self.design]
@@ -87,36 +88,26 @@ class Lattice:
             if len(plots) <= 1.1 * view.left_to_observe:
                 plots = plots[: view.left_to_observe]
                 if self._fits(view, plots):
-                    self.chosen = name
+                    self.design_ = name
                     return plots
         # nothing fits whole: fly the sparsest design as far as the budget goes
-        self.chosen = names[-1]
+        self.design_ = names[-1]
         return [p for p in lattice_plots(rows, cols, names[-1], start_row) if inside[p]][: view.left_to_observe]
 
-    def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
-        return False
 
-
-class RandomDesign:
+class RandomDesign(StrategyBase):
     """Uniformly random plots in a short tour (the mission's generator decides which)."""
 
     name = "random"
 
-    def __init__(self) -> None:
-        self._done = False
-
-    @property
-    def replans(self) -> int:
-        return 0
+    def start(self, view: MissionView) -> None:
+        self.done_ = False
 
     def next_plots(self, view: MissionView) -> list[int]:
-        if self._done or view.left_to_observe <= 0:
+        if self.done_ or view.left_to_observe <= 0:
             return []
-        self._done = True
+        self.done_ = True
         free = np.flatnonzero(~view.observed_mask() & view.model.mask)
         picks = view.rng.permutation(free)[: view.left_to_observe]
         task = view.navigation_task(picks.tolist(), coverage="self")
         return list(plan_route(task).observations)
-
-    def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
-        return False

@@ -1,4 +1,8 @@
-"""Cost models: what a flight leg and an observation cost, in planning units and in budget units.
+"""Cost models and the budget rule: what a leg and an observation cost, and whether they fit.
+
+This is the one place that answers "can I fly this leg, take this photo and still get home?"
+(:func:`affordable`); strategies, the planner's tasks, the simulator and the MAVLink vehicle all
+ask it, so the rule is written once.
 
 ``paper``: the paper's grid world. The UAV moves between adjacent plots (Manhattan distance);
 planning counts one unit per move and 1.1 per observation ("slightly higher" than a move); the
@@ -17,13 +21,30 @@ budget is the distance flown, in metres (the paper's 4500 m); observations take 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..errors import InputError
-from ..grid import FieldGrid, Metric
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["COST_MODELS", "CostModel", "energy_cost_model", "get_cost_model", "paper_cost_model"]
+from .errors import InputError
+from .grid import FieldGrid, Metric
+
+__all__ = [
+    "COST_MODELS",
+    "CostModel",
+    "affordable",
+    "budget_needed",
+    "energy_cost_model",
+    "get_cost_model",
+    "paper_cost_model",
+    "return_reserve",
+]
+
+#: Slack on budget comparisons, so that a plan that uses its budget exactly is not refused
+#: for a rounding error.
+BUDGET_TOL = 1e-9
 
 #: Forward-flight energy of a small multirotor at 5 m/s (see the module docstring).
 ENERGY_PER_M_J = 29.0
@@ -78,8 +99,9 @@ class CostModel:
         for name in ("planning_observe_cost", "budget_per_m", "budget_per_observation",
                      "energy_per_m_j", "energy_per_observation_j", "cruise_speed_m_s", "default_budget"):
             v = getattr(self, name)
-            if not isinstance(v, int | float) or v < 0 or v != v:
+            if isinstance(v, bool) or not isinstance(v, int | float | np.number) or not v >= 0 or v == np.inf:
                 raise InputError(f"cost model {name} must be a non-negative number, got {v!r}")
+            object.__setattr__(self, name, float(v))
 
     def planning_cost_per_m_for(self, grid: FieldGrid) -> float:
         return 1.0 / grid.plot_size_m if self.planning_cost_per_m is None else self.planning_cost_per_m
@@ -89,6 +111,44 @@ class CostModel:
 
     def energy(self, metres: float, observations: int) -> float:
         return self.energy_per_m_j * metres + self.energy_per_observation_j * observations
+
+    def with_return_reserve(self, keep: bool = True) -> CostModel:
+        """The same model, keeping (or not) the way back to launch in reserve. A live vehicle
+        always keeps it, whatever the model the simulation used."""
+        return dataclasses.replace(self, return_to_launch=bool(keep))
+
+
+def return_reserve(cost_model: CostModel, grid: FieldGrid, plots: ArrayLike, launch: int) -> NDArray[np.float64]:
+    """Budget needed to fly from each of ``plots`` back to ``launch`` (0 when the model keeps no
+    return reserve)."""
+    plots = np.asarray(plots)
+    if not cost_model.return_to_launch:
+        return np.zeros(plots.shape)
+    return cost_model.budget_per_m * grid.distance_m(plots, launch, cost_model.metric)
+
+
+def budget_needed(cost_model: CostModel, grid: FieldGrid, position: int, targets: ArrayLike, launch: int,
+                  photos: int = 1) -> NDArray[np.float64]:
+    """Budget to fly from ``position`` to each of ``targets``, take ``photos`` there, and keep
+    the way home from there in reserve."""
+    targets = np.asarray(targets)
+    leg = grid.distance_m(position, targets, cost_model.metric)
+    return (cost_model.budget_per_m * leg + cost_model.budget_per_observation * photos
+            + return_reserve(cost_model, grid, targets, launch))
+
+
+def affordable(cost_model: CostModel, grid: FieldGrid, position: int, targets: ArrayLike, launch: int,
+               remaining: float, photos: int = 1) -> NDArray[np.bool_]:
+    """Whether the UAV at ``position`` with ``remaining`` budget can fly to each target, take
+    ``photos`` there and still get home: the budget rule of every vehicle, strategy and plan.
+
+    Examples
+    --------
+    >>> g = FieldGrid(1, 4)
+    >>> affordable(energy_cost_model(), g, 0, [1, 3], launch=0, remaining=900.0).tolist()
+    [True, False]
+    """
+    return budget_needed(cost_model, grid, position, targets, launch, photos) <= remaining + BUDGET_TOL
 
 
 def paper_cost_model(return_to_launch: bool = False) -> CostModel:

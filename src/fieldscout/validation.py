@@ -1,0 +1,70 @@
+"""One way to check a scalar argument, used by every room and by the command line.
+
+The ``name`` is what the user typed: the library passes its parameter name, the command line
+its flag (``--budget``), so that the one-line error names what the user can fix. NumPy scalars
+(``np.float32(3.0)``, ``np.int64(2)``) are numbers like any other.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["check_integer", "check_number"]
+
+
+def check_number(value: object, name: str, *, minimum: float | None = None, maximum: float | None = None,
+                 include_minimum: bool = True, include_maximum: bool = True, allow_inf: bool = False) -> float:
+    """``value`` as a float, or an :class:`InputError` naming ``name`` and the allowed range.
+
+    >>> check_number(np.float32(2.5), "budget", minimum=0)
+    2.5
+    >>> check_number(-1, "budget", minimum=0)
+    Traceback (most recent call last):
+    ...
+    fieldscout.errors.InputError: budget must be a number >= 0, got -1
+    """
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise InputError(f"{name} must be a number{_range(minimum, maximum, include_minimum, include_maximum)}, "
+                         f"got {value!r}")
+    v = float(value)
+    ok = not math.isnan(v) and (allow_inf or math.isfinite(v))
+    if ok and minimum is not None:
+        ok = v >= minimum if include_minimum else v > minimum
+    if ok and maximum is not None:
+        ok = v <= maximum if include_maximum else v < maximum
+    if not ok:
+        raise InputError(f"{name} must be a {'finite ' if not allow_inf and not math.isfinite(v) else ''}number"
+                         f"{_range(minimum, maximum, include_minimum, include_maximum)}, got {value!r}")
+    return v
+
+
+def check_integer(value: object, name: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
+    """``value`` as an int (a float with an integer value is not accepted: it is usually a mistake).
+
+    >>> check_integer(np.int64(3), "count", minimum=1)
+    3
+    """
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
+        raise InputError(f"{name} must be an integer{_range(minimum, maximum, True, True)}, got {value!r}")
+    v = int(value)
+    if (minimum is not None and v < minimum) or (maximum is not None and v > maximum):
+        raise InputError(f"{name} must be an integer{_range(minimum, maximum, True, True)}, got {value!r}")
+    return v
+
+
+def _range(lo: float | None, hi: float | None, lo_in: bool, hi_in: bool) -> str:
+    def fmt(x: float) -> str:
+        return f"{x:g}"
+
+    if lo is not None and hi is not None:
+        return f" in {'[' if lo_in else '('}{fmt(lo)}, {fmt(hi)}{']' if hi_in else ')'}"
+    if lo is not None:
+        return f" {'>=' if lo_in else '>'} {fmt(lo)}"
+    if hi is not None:
+        return f" {'<=' if hi_in else '<'} {fmt(hi)}"
+    return ""
