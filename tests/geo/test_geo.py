@@ -1,24 +1,17 @@
-import json
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-import fieldscout as fs
-from fieldscout.geo import load_field, write_geojson, write_geotiff, write_qgc_plan, write_wpl
-from fieldscout.mission import run_mission
+from fieldscout.geo import geodesic_m, load_field
+
+from .conftest import RING, write_json
 
 pytest.importorskip("pyproj")
 
-# a ~0.5 ha quadrilateral near Toulouse (UTM 31N), lon, lat as RFC 7946 wants
-RING = [[1.4500, 43.6000], [1.4510, 43.6003], [1.4507, 43.6008], [1.4497, 43.6005], [1.4500, 43.6000]]
-
-
-def write(tmp_path, obj, name="field.geojson"):
-    p = tmp_path / name
-    p.write_text(json.dumps(obj))
-    return p
+WGS84_PRJ = ('GEOGCS["WGS 84",DATUM["WGS_1984",SPHEROID["WGS 84",6378137,298.257223563]],PRIMEM["Greenwich",0],'
+             'UNIT["degree",0.0174532925199433]]')
 
 
 @pytest.mark.parametrize("wrap", ["polygon", "feature", "collection", "multi"])
@@ -27,8 +20,8 @@ def test_geojson_variants_give_the_same_grid(tmp_path, wrap):
     obj = {"polygon": poly, "feature": {"type": "Feature", "properties": {}, "geometry": poly},
            "collection": {"type": "FeatureCollection", "features": [{"type": "Feature", "geometry": poly}]},
            "multi": {"type": "MultiPolygon", "coordinates": [[RING]]}}[wrap]
-    f = load_field(write(tmp_path, obj))
-    assert f.epsg == 32631
+    f = load_field(write_json(tmp_path / "field.geojson", obj))
+    assert f.epsg == 32631 and f.source_crs == "EPSG:4326"
     # the mask's area matches the polygon's within a plot-wide band of its perimeter
     area = f.boundary_utm.area
     assert abs(f.mask.sum() * 9.0 - area) < f.boundary_utm.length * 3.0
@@ -39,7 +32,7 @@ def test_geojson_variants_give_the_same_grid(tmp_path, wrap):
 
 def test_kml_and_shapefile_match_geojson(tmp_path):
     shapefile = pytest.importorskip("shapefile")
-    ref = load_field(write(tmp_path, {"type": "Polygon", "coordinates": [RING]}))
+    ref = load_field(write_json(tmp_path / "f.geojson", {"type": "Polygon", "coordinates": [RING]}))
     coords = " ".join(f"{lon},{lat},0" for lon, lat in RING)
     kml = (f'<?xml version="1.0"?><kml xmlns="http://www.opengis.net/kml/2.2"><Placemark><Polygon>'
            f"<outerBoundaryIs><LinearRing><coordinates>{coords}</coordinates></LinearRing></outerBoundaryIs>"
@@ -49,13 +42,14 @@ def test_kml_and_shapefile_match_geojson(tmp_path):
         w.field("name", "C")
         w.poly([RING[::-1]])
         w.record("field")
+    (tmp_path / "f.prj").write_text(WGS84_PRJ)
     for path in (tmp_path / "f.kml", tmp_path / "f.shp"):
         f = load_field(path)
         assert f.grid.shape == ref.grid.shape and np.array_equal(f.mask, ref.mask)
 
 
 def test_given_bearing_turns_the_grid(tmp_path):
-    p = write(tmp_path, {"type": "Polygon", "coordinates": [RING]})
+    p = write_json(tmp_path / "f.geojson", {"type": "Polygon", "coordinates": [RING]})
     north = load_field(p, bearing_deg=0.0)
     assert abs(north.axes[0][0]) < 1e-9 and north.axes[0][1] == pytest.approx(1.0)
 
@@ -72,44 +66,20 @@ def test_given_bearing_turns_the_grid(tmp_path):
 )
 def test_bad_boundaries_are_named(tmp_path, obj, needle):
     with pytest.raises(ValueError, match=needle):
-        load_field(write(tmp_path, obj))
+        load_field(write_json(tmp_path / "f.geojson", obj))
 
 
-def test_maps_and_missions_out(tmp_path):
-    rasterio = pytest.importorskip("rasterio")
-    mavwp = pytest.importorskip("pymavlink.mavwp")
-    f = load_field(write(tmp_path, {"type": "Polygon", "coordinates": [RING]}))
-    model = fs.mrf.m1(f.grid, mask=f.mask)
-    truth = model.sample(1, seed=2)[0]
-    res = run_mission(truth, model, "replanning", "paper", budget=600.0)
-    tif = write_geotiff(res.posterior, f, tmp_path / "map.tif")
-    with rasterio.open(tif) as ds:
-        assert ds.crs.to_epsg() == 32631 and ds.count == 4 + 3
-        assert ds.descriptions[0] == "mpm_class"
-        band = ds.read(1)
-        assert np.all(band[~f.mask.reshape(f.grid.shape)] == -1.0)
-        assert np.array_equal(band[f.mask.reshape(f.grid.shape)], res.estimate[f.mask.reshape(f.grid.shape)])
-        # pixel (0, 0)'s centre is plot 0's centre
-        x, y = ds.xy(0, 0)
-        assert np.allclose([x, y], f.centres_utm([0])[0], atol=1e-6)
-    gj = json.loads(write_geojson(res.posterior, f, tmp_path / "map.geojson").read_text())
-    assert len(gj["features"]) == int(f.mask.sum())
-    assert {"mpm_class", "confidence", "observed", "p_class_0"} <= set(gj["features"][0]["properties"])
-    plan = json.loads(write_qgc_plan(f, res.launch, res.path, tmp_path / "m.plan").read_text())
-    assert plan["fileType"] == "Plan" and plan["version"] == 1 and plan["mission"]["version"] == 2
-    items = plan["mission"]["items"]
-    assert len(items) == len(res.path) + 1 and items[-1]["command"] == 20 and items[0]["command"] == 16
-    assert plan["geoFence"]["polygons"][0]["inclusion"] is True
-    loader = mavwp.MAVWPLoader()
-    n = loader.load(str(write_wpl(f, res.launch, res.path, tmp_path / "m.waypoints")))
-    assert n == len(res.path) + 2
-    first = f.centres_lonlat([res.path[0]])[0]
-    assert loader.wp(1).command == 16 and loader.wp(n - 1).command == 20
-    assert loader.wp(1).x == pytest.approx(first[1], abs=1e-7) and loader.wp(1).y == pytest.approx(first[0], abs=1e-7)
+def test_geodesic_distance_on_the_ellipsoid():
+    # one degree of latitude at the equator and at the pole (WGS84: 110574.4 m, 111693.9 m)
+    assert geodesic_m(0.0, 0.0, 1.0, 0.0) == pytest.approx(110574.389, abs=1e-2)
+    assert geodesic_m(89.0, 0.0, 90.0, 0.0) == pytest.approx(111693.9, abs=1.0)
+    d = geodesic_m(np.array([43.6, 43.6]), 1.45, 43.6, np.array([1.45, 1.46]))
+    assert d.shape == (2,) and d[0] == 0.0 and d[1] == pytest.approx(807.431, abs=1e-3)
+    assert isinstance(geodesic_m(43.6, 1.45, 43.61, 1.45), float)
 
 
 def test_cli_mission_on_a_field(tmp_path):
-    write(tmp_path, {"type": "Polygon", "coordinates": [RING]})
+    write_json(tmp_path / "field.geojson", {"type": "Polygon", "coordinates": [RING]})
     out = subprocess.run([sys.executable, "-m", "fieldscout.cli", "mission", "--field", "field.geojson", "--budget",
                           "500", "--out", "o"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr

@@ -1,8 +1,37 @@
-"""Real fields: boundaries in (GeoJSON, KML, shapefile -> grid in UTM), maps out (GeoTIFF,
-GeoJSON), mission files out (QGroundControl ``.plan``, ``QGC WPL 110``)."""
+"""Real fields: boundaries in (GeoJSON, KML, shapefile, GeoPackage, FlatGeobuf in any CRS -> grid
+in UTM), maps out (GeoTIFF, GeoJSON), mission files out (QGroundControl ``.plan``, ``QGC WPL 110``)."""
 
-from .export import write_geojson, write_geotiff, write_qgc_plan, write_wpl
-from .field import GeoField, load_field, read_boundary, utm_epsg
+from .export import (
+    CLASS_NODATA,
+    PROB_NODATA,
+    HomeAltitudeWarning,
+    class_labels,
+    fence_rings,
+    mission_items,
+    write_geojson,
+    write_geotiff,
+    write_map_rasters,
+    write_qgc_plan,
+    write_wpl,
+)
+from .field import BOUNDARY_FORMATS, GeoField, geodesic_m, load_field, read_boundary, utm_epsg
 
-__all__ = ["GeoField", "load_field", "read_boundary", "utm_epsg", "write_geojson", "write_geotiff",
-           "write_qgc_plan", "write_wpl"]
+__all__ = [
+    "BOUNDARY_FORMATS",
+    "CLASS_NODATA",
+    "PROB_NODATA",
+    "GeoField",
+    "HomeAltitudeWarning",
+    "class_labels",
+    "fence_rings",
+    "geodesic_m",
+    "load_field",
+    "mission_items",
+    "read_boundary",
+    "utm_epsg",
+    "write_geojson",
+    "write_geotiff",
+    "write_map_rasters",
+    "write_qgc_plan",
+    "write_wpl",
+]

@@ -1,30 +1,45 @@
-"""Fields from GIS files: a boundary polygon in WGS84 becomes a plot grid in the field's UTM zone.
+"""Fields from GIS files: a boundary polygon, in whatever CRS its file declares, becomes a plot
+grid in the field's UTM zone.
 
-The grid is laid over the polygon's bounding box in a frame turned to the field's longest edge
-(or to a given tillage bearing): columns run along that direction (the rows of the crop), rows
-across it. Plots whose centre lies outside the polygon are masked out.
+Boundaries are read through GDAL/OGR (pyogrio): GeoJSON, KML/KMZ, shapefile (with its ``.prj``),
+GeoPackage and FlatGeobuf, and reprojected with pyproj. The grid is laid over the polygon's
+bounding box in a frame turned to the field's longest edge (or to a given tillage bearing):
+columns run along that direction (the rows of the crop), rows across it. Plots whose centre lies
+outside the polygon are masked out.
 """
 
 from __future__ import annotations
 
-import itertools
-import json
+import functools
+import logging
 import math
+import warnings
 import xml.etree.ElementTree as ET
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from .._io import read_text
 from ..errors import InputError
 from ..grid import FieldGrid
 
-__all__ = ["GeoField", "load_field", "read_boundary", "utm_epsg"]
+__all__ = ["BOUNDARY_FORMATS", "GeoField", "geodesic_m", "load_field", "read_boundary", "utm_epsg"]
+
+log = logging.getLogger(__name__)
 
 #: Largest grid accepted: 4 million plots (a 1,800 ha field at 3 m plots).
 MAX_PLOTS = 4_000_000
+
+#: Boundary file suffixes and the GDAL/OGR format each is read as.
+BOUNDARY_FORMATS: dict[str, str] = {
+    ".geojson": "GeoJSON", ".json": "GeoJSON", ".kml": "KML", ".kmz": "KML", ".shp": "ESRI Shapefile",
+    ".gpkg": "GeoPackage", ".fgb": "FlatGeobuf",
+}
+
+# Layers whose declared geometry type cannot hold a polygon are not read when looking for one.
+_NOT_POLYGONAL = ("Point", "MultiPoint", "LineString", "MultiLineString", "None")
 
 
 def utm_epsg(lon: float, lat: float) -> int:
@@ -33,112 +48,231 @@ def utm_epsg(lon: float, lat: float) -> int:
     return (32600 if lat >= 0 else 32700) + zone
 
 
-def _ring(coords, source: str) -> list[tuple[float, float]]:
+@functools.cache
+def _geod():
+    from pyproj import Geod
+
+    return Geod(ellps="WGS84")
+
+
+def geodesic_m(lat1: ArrayLike, lon1: ArrayLike, lat2: ArrayLike, lon2: ArrayLike) -> float | NDArray[np.float64]:
+    """Distance on the WGS84 ellipsoid between two positions (degrees), in metres.
+
+    Uses :meth:`pyproj.Geod.inv` (Karney's geodesic algorithm, accurate to nanometres); arrays
+    broadcast and give an array, scalars give a float.
+
+    Examples
+    --------
+    >>> round(geodesic_m(43.6, 1.45, 43.6, 1.46), 3)   # 0.01 degree of longitude at 43.6 N
+    807.431
+    """
+    a = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (lat1, lon1, lat2, lon2)))
+    _, _, dist = _geod().inv(a[1], a[0], a[3], a[2])
+    dist = np.asarray(dist, dtype=np.float64)
+    return float(dist) if dist.ndim == 0 else dist
+
+
+def _gdal_message(exc: BaseException | None, caught: list) -> str:
+    """One line from a pyogrio exception and the GDAL warnings raised while reading."""
+    parts = [str(exc)] if exc is not None else []
+    parts += [str(w.message) for w in caught]
+    text = "; ".join(" ".join(p.split()) for p in parts if p.strip())
+    return text[:300] + ("..." if len(text) > 300 else "")
+
+
+def _check_kml_coordinates(path: Path) -> None:
+    """GDAL reads a non-numeric KML coordinate as 0 without complaint: check every tuple first."""
     try:
-        pts = [(float(p[0]), float(p[1])) for p in coords]
-    except (TypeError, ValueError, IndexError):
-        raise InputError(f"{source}: polygon coordinates must be [lon, lat] pairs") from None
-    return pts
-
-
-def _polygons_from_geojson(obj, source: str) -> list[list[list[tuple[float, float]]]]:
-    kind = obj.get("type") if isinstance(obj, dict) else None
-    if kind == "FeatureCollection":
-        out = []
-        for feat in obj.get("features") or []:
-            out.extend(_polygons_from_geojson(feat, source))
-        return out
-    if kind == "Feature":
-        return _polygons_from_geojson(obj.get("geometry") or {}, source)
-    if kind == "Polygon":
-        return [[_ring(r, source) for r in obj.get("coordinates") or []]]
-    if kind == "MultiPolygon":
-        return [[_ring(r, source) for r in poly] for poly in obj.get("coordinates") or []]
-    raise InputError(f"{source}: no Polygon or MultiPolygon found (got {kind!r})")
-
-
-def _polygons_from_kml(path: Path) -> list[list[list[tuple[float, float]]]]:
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise InputError(f"{path}: not valid KML ({exc})") from None
-    polys = []
-    for poly in root.iter():
-        if not poly.tag.endswith("Polygon"):
+        if path.suffix.lower() == ".kmz":
+            with zipfile.ZipFile(path) as z:
+                name = next((n for n in z.namelist() if n.lower().endswith(".kml")), None)
+                if name is None:
+                    raise InputError(f"{path}: the KMZ archive holds no .kml document")
+                root = ET.fromstring(z.read(name))
+        else:
+            root = ET.parse(path).getroot()
+    except (ET.ParseError, zipfile.BadZipFile, OSError) as exc:
+        raise InputError(f"{path}: not valid KML ({' '.join(str(exc).split())})") from None
+    for el in root.iter():
+        if not el.tag.endswith("coordinates"):
             continue
-        rings = []
-        for boundary in poly:
-            name = boundary.tag.rsplit("}", 1)[-1]
-            if name not in ("outerBoundaryIs", "innerBoundaryIs"):
-                continue
-            coords = next((e.text for e in boundary.iter() if e.tag.endswith("coordinates")), "") or ""
-            ring = [tuple(float(v) for v in t.split(",")[:2]) for t in coords.split() if t.strip()]
-            rings.append((name, ring))
-        rings.sort(key=lambda r: r[0] != "outerBoundaryIs")
-        if rings:
-            polys.append([r for _, r in rings])
-    if not polys:
-        raise InputError(f"{path}: no Polygon in the KML")
-    return polys
+        for token in (el.text or "").split():
+            parts = token.split(",")
+            try:
+                ok = len(parts) in (2, 3) and all(math.isfinite(float(v)) for v in parts)
+            except ValueError:
+                ok = False
+            if not ok:
+                shown = token if len(token) <= 40 else token[:40] + "..."
+                raise InputError(f"{path}: malformed KML coordinate {shown!r}; expected lon,lat[,alt]")
 
 
-def _polygons_from_shapefile(path: Path) -> list[list[list[tuple[float, float]]]]:
-    import shapefile
-
-    try:
-        reader = shapefile.Reader(str(path))
-    except Exception as exc:  # pyshp raises its own exception types
-        raise InputError(f"{path}: not a readable shapefile ({exc})") from None
-    polys = []
-    for shape in reader.shapes():
-        if shape.shapeType not in (shapefile.POLYGON, shapefile.POLYGONZ, shapefile.POLYGONM):
-            raise InputError(f"{path}: shapes must be polygons, got shape type {shape.shapeTypeName}")
-        parts = [*shape.parts, len(shape.points)]
-        rings = [[tuple(p[:2]) for p in shape.points[a:b]] for a, b in itertools.pairwise(parts)]
-        polys.append(rings)
-    if not polys:
-        raise InputError(f"{path}: the shapefile holds no shape")
-    return polys
+def _polygonal_parts(geom) -> list:
+    """The Polygons in a geometry (a MultiPolygon's parts, a GeometryCollection's polygonal members)."""
+    kind = geom.geom_type
+    if kind == "Polygon":
+        return [geom]
+    if kind in ("MultiPolygon", "GeometryCollection"):
+        return [p for g in geom.geoms for p in _polygonal_parts(g)]
+    return []
 
 
-def read_boundary(path: str | Path):
-    """The field boundary of a GeoJSON, KML or shapefile as a shapely (Multi)Polygon in lon/lat,
-    checked: on the globe, valid (not self-intersecting), of positive area."""
-    from shapely.geometry import MultiPolygon, Polygon
+def _read_source(p: Path, layer: str | int | None):
+    """(list of shapely Polygons in the file's coordinates, the file's CRS string or None)."""
+    import pyogrio
+    import shapely
+    from pyogrio import raw
+
+    fmt = BOUNDARY_FORMATS[p.suffix.lower()]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            layers = pyogrio.list_layers(str(p))
+        except (RuntimeError, OSError, ValueError) as exc:
+            raise InputError(f"{p}: not a readable {fmt} file ({_gdal_message(exc, caught)})") from None
+    names = [str(n) for n, _ in layers]
+    kinds = {str(n): str(t) for n, t in layers}
+    if not names:
+        raise InputError(f"{p}: the file holds no layer")
+    if layer is None:
+        candidates = [n for n in names if not kinds[n].startswith(_NOT_POLYGONAL)]
+    elif isinstance(layer, int) and not isinstance(layer, bool):
+        if not 0 <= layer < len(names):
+            raise InputError(f"{p}: no layer {layer}; it has {len(names)}: {', '.join(names)}")
+        candidates = [names[layer]]
+    elif str(layer) in names:
+        candidates = [str(layer)]
+    else:
+        raise InputError(f"{p}: no layer {layer!r}; layers: {', '.join(names)}")
+
+    seen = sorted({kinds[n] for n in names})
+    for name in candidates:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                meta, _, wkb, _ = raw.read(str(p), layer=name, columns=[], force_2d=True)
+            except (RuntimeError, OSError, ValueError) as exc:
+                raise InputError(f"{p}: not a readable {fmt} file ({_gdal_message(exc, caught)})") from None
+        polys, others = [], set()
+        for i, blob in enumerate(wkb):
+            geom = None if blob is None else shapely.from_wkb(blob)
+            if geom is None or geom.is_empty:
+                # GDAL drops a corrupt shapefile record or bad GeoJSON coordinates to a null
+                # geometry, with at most a warning: a boundary with a hole in it is not usable
+                why = _gdal_message(None, caught)
+                raise InputError(f"{p}: feature {i} of layer {name!r} has no usable geometry (corrupt record or "
+                                 f"invalid coordinates{': ' + why if why else ''})")
+            parts = _polygonal_parts(geom)
+            if parts:
+                polys += parts
+            else:
+                others.add(geom.geom_type)
+        if polys:
+            if others:
+                log.warning("%s: layer %r: ignoring %s features beside the polygons", p, name,
+                            ", ".join(sorted(others)))
+            rest = [n for n in candidates if n != name]
+            if rest:
+                log.warning("%s: using layer %r; the file has other layers (%s): pass layer= to choose",
+                            p, name, ", ".join(rest))
+            return polys, meta.get("crs")
+        seen = sorted(others) or seen
+    raise InputError(f"{p}: no Polygon or MultiPolygon found (got {', '.join(seen) or 'nothing'})")
+
+
+def _transformer(src, dst):
+    from pyproj import Transformer
+
+    return Transformer.from_crs(src, dst, always_xy=True)
+
+
+def _project(geom, transformer):
+    import shapely
+
+    return shapely.transform(geom, lambda xy: np.column_stack(transformer.transform(xy[:, 0], xy[:, 1])))
+
+
+def _read_checked(path: str | Path, layer: str | int | None, crs):
+    """(geometry in its own CRS, that pyproj CRS, geometry in lon/lat), every check done."""
+    import shapely
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+    from shapely.geometry import MultiPolygon
     from shapely.validation import explain_validity
 
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such file")
     suffix = p.suffix.lower()
-    if suffix in (".geojson", ".json"):
-        try:
-            obj = json.loads(read_text(p, "boundary file"))
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{p}: not valid JSON ({exc})") from None
-        raw = _polygons_from_geojson(obj, str(p))
-    elif suffix == ".kml":
-        raw = _polygons_from_kml(p)
-    elif suffix == ".shp":
-        raw = _polygons_from_shapefile(p)
-    else:
-        raise InputError(f"{p}: unknown boundary format {suffix!r}; use .geojson, .kml or .shp")
-    polys = []
-    for rings in raw:
-        if not rings or len(rings[0]) < 4:
-            raise InputError(f"{p}: a polygon needs a closed ring of at least 3 distinct points")
-        for ring in rings:
-            for lon, lat in ring:
-                if not (-180 <= lon <= 180 and -90 <= lat <= 90):
-                    raise InputError(f"{p}: coordinate ({lon}, {lat}) is off the globe; GeoJSON is [lon, lat]"
-                                     " (RFC 7946): are longitude and latitude swapped, or is it projected?")
-        polys.append(Polygon(rings[0], rings[1:]))
+    if suffix not in BOUNDARY_FORMATS:
+        raise InputError(f"{p}: unknown boundary format {suffix!r}; use {', '.join(sorted(BOUNDARY_FORMATS))}")
+    if suffix in (".kml", ".kmz"):
+        _check_kml_coordinates(p)
+    polys, declared = _read_source(p, layer)
+
+    given = crs if crs is not None else declared
+    if given is None:
+        hint = " (no .prj beside the .shp)" if suffix == ".shp" and not p.with_suffix(".prj").exists() else ""
+        raise InputError(f"{p}: unknown CRS{hint}; give the boundary's CRS, e.g. crs='EPSG:4326'")
+    try:
+        src = CRS.from_user_input(given)
+    except CRSError as exc:
+        raise InputError(f"{p}: unknown CRS {str(given)[:60]!r} ({' '.join(str(exc).split())[:120]})") from None
+
     geom = polys[0] if len(polys) == 1 else MultiPolygon(polys)
+    xy = shapely.get_coordinates(geom)
+    if len(polys[0].exterior.coords) < 4:
+        raise InputError(f"{p}: a polygon needs a closed ring of at least 3 distinct points")
+    if not np.isfinite(xy).all():
+        raise InputError(f"{p}: the boundary has a non-finite coordinate (NaN or infinity)")
+    if src.is_geographic:
+        bad = (np.abs(xy[:, 0]) > 180) | (np.abs(xy[:, 1]) > 90)
+        if bad.any():
+            lon, lat = xy[np.flatnonzero(bad)[0]]
+            raise InputError(f"{p}: coordinate ({lon}, {lat}) is off the globe; GeoJSON is [lon, lat]"
+                             " (RFC 7946): are longitude and latitude swapped, or is it projected?")
+    lonlat = geom if src.to_epsg() == 4326 else _project(geom, _transformer(src, 4326))
+    ll = shapely.get_coordinates(lonlat)
+    if not (np.isfinite(ll).all() and (np.abs(ll[:, 0]) <= 180).all() and (np.abs(ll[:, 1]) <= 90).all()):
+        raise InputError(f"{p}: the boundary cannot be placed on the globe from {src.name}; is the CRS right?")
+    area = src.area_of_use
+    if area is not None:  # a wrong .prj puts the field somewhere absurd: catch it here, not in the air
+        west, south, east, north = lonlat.bounds
+        pad = 1.0
+        if west < area.west - pad or east > area.east + pad or south < area.south - pad or north > area.north + pad:
+            raise InputError(f"{p}: the boundary falls at lon {west:.3f}..{east:.3f}, lat {south:.3f}..{north:.3f}, "
+                             f"outside the area of use of {src.name} ({area.name}); is the CRS right?")
     if geom.area <= 0:  # before validity: a flat ring also "self-intersects"
         raise InputError(f"{p}: the boundary has zero area")
     if not geom.is_valid:
         raise InputError(f"{p}: invalid polygon ({explain_validity(geom)}); is the boundary self-intersecting?")
-    return geom
+    return geom, src, lonlat
+
+
+def read_boundary(path: str | Path, *, layer: str | int | None = None, crs: str | int | None = None):
+    """The field boundary of a GIS file as a shapely (Multi)Polygon in WGS84 lon/lat, checked.
+
+    Parameters
+    ----------
+    path : str or Path
+        GeoJSON (RFC 7946 lon/lat, or a legacy ``crs`` member), KML or KMZ, shapefile (its
+        ``.prj`` gives the CRS), GeoPackage or FlatGeobuf. All polygons of the chosen layer form
+        the boundary; points and lines beside them are ignored (with a logged warning).
+    layer : str or int, optional
+        The layer to read; default the first layer that holds a polygon.
+    crs : str or int, optional
+        The boundary's CRS (e.g. ``"EPSG:2154"``), overriding what the file declares; needed for a
+        shapefile without ``.prj``.
+
+    Raises
+    ------
+    InputError
+        One line naming the file and the fault: missing or unreadable file, unknown format,
+        unknown CRS, no such layer, no polygon, a corrupt record or malformed coordinates, a
+        position off the globe (swapped lon/lat) or outside the CRS's area of use, zero area,
+        self-intersection.
+    """
+    return _read_checked(path, layer, crs)[2]
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,6 +292,9 @@ class GeoField:
         Direction of the columns axis (along the rows of plots), radians from east, counter-clockwise.
     boundary_lonlat, boundary_utm : shapely geometries
     source : str
+        The boundary file.
+    source_crs : str
+        The CRS the boundary file was in (e.g. ``"EPSG:2154"``).
     """
 
     grid: FieldGrid
@@ -168,6 +305,7 @@ class GeoField:
     boundary_lonlat: object
     boundary_utm: object
     source: str = ""
+    source_crs: str = "EPSG:4326"
 
     @property
     def axes(self) -> tuple[NDArray, NDArray]:
@@ -225,14 +363,27 @@ def _longest_edge_theta(poly) -> float:
     return theta % math.pi  # a direction, not an orientation
 
 
-def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | None = None) -> GeoField:
+def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | None = None, *,
+               layer: str | int | None = None, crs: str | int | None = None) -> GeoField:
     """Read a field boundary and lay the plot grid over it.
 
     Parameters
     ----------
-    path : GeoJSON (Polygon, MultiPolygon, Feature, FeatureCollection; RFC 7946 lon, lat), KML, or .shp
-    plot_size_m : side of a plot
-    bearing_deg : tillage direction, degrees clockwise from north; default: the longest edge
+    path : str or Path
+        A boundary file, as for :func:`read_boundary` (GeoJSON, KML/KMZ, shapefile with ``.prj``,
+        GeoPackage, FlatGeobuf), in any CRS that pyproj knows.
+    plot_size_m : float
+        Side of a plot.
+    bearing_deg : float, optional
+        Tillage direction, degrees clockwise from north; default: the longest edge.
+    layer, crs
+        As for :func:`read_boundary`.
+
+    Returns
+    -------
+    GeoField
+        In the UTM zone of the boundary's centroid; the boundary is projected straight from its
+        own CRS to that zone.
 
     Raises
     ------
@@ -240,15 +391,14 @@ def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | 
         Naming the file and the fault.
     """
     import shapely
-    from pyproj import Transformer
 
     if not (isinstance(plot_size_m, int | float) and plot_size_m > 0):
         raise InputError(f"plot_size_m must be positive, got {plot_size_m!r}")
-    lonlat = read_boundary(path)
+    geom, src, lonlat = _read_checked(path, layer, crs)
     c = lonlat.centroid
     epsg = utm_epsg(c.x, c.y)  # one zone for the whole field, from its centroid
-    fwd = Transformer.from_crs(4326, epsg, always_xy=True)
-    utm = shapely.transform(lonlat, lambda xy: np.column_stack(fwd.transform(xy[:, 0], xy[:, 1])))
+    utm = _project(geom, _transformer(src, epsg))  # one step from the source CRS: no detour via lon/lat
+    source_crs = src.to_string()
     if bearing_deg is None:
         theta = _longest_edge_theta(utm)
     else:
@@ -266,9 +416,9 @@ def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | 
                          f"(at most {MAX_PLOTS:,} plots); use larger plots")
     origin = tuple(u.min() * eu + v.min() * ev)
     grid = FieldGrid(rows, cols, plot_size_m)
-    field = GeoField(grid, np.ones(grid.n_plots, bool), epsg, origin, theta, lonlat, utm, str(path))
+    field = GeoField(grid, np.ones(grid.n_plots, bool), epsg, origin, theta, lonlat, utm, str(path), source_crs)
     centres = field.centres_utm()
     mask = shapely.contains_xy(utm, centres[:, 0], centres[:, 1])
     if not mask.any():
         raise InputError(f"{path}: the field is smaller than one {plot_size_m} m plot")
-    return GeoField(grid, mask, epsg, origin, theta, lonlat, utm, str(path))
+    return GeoField(grid, mask, epsg, origin, theta, lonlat, utm, str(path), source_crs)
