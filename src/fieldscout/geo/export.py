@@ -138,16 +138,16 @@ def _write_prob_tif(path: Path, data: NDArray[np.float32], names: Sequence[str],
 
 def _north_up(data: NDArray, field: GeoField, nodata: float, resolution_m: float):
     """``data`` (bands, rows, cols) on the rotated grid resampled (nearest) onto a north-up grid."""
-    from rasterio.transform import from_origin
+    from rasterio.transform import Affine
     from rasterio.warp import Resampling, reproject
 
     g = field.grid
     a = field.affine()
-    corners = np.array([a * (c, r) for c, r in ((0, 0), (g.cols, 0), (g.cols, g.rows), (0, g.rows))])
+    corners = np.array([a @ (c, r) for c, r in ((0, 0), (g.cols, 0), (g.cols, g.rows), (0, g.rows))])
     (minx, miny), (maxx, maxy) = corners.min(axis=0), corners.max(axis=0)
     width = max(1, math.ceil((maxx - minx) / resolution_m - 1e-9))
     height = max(1, math.ceil((maxy - miny) / resolution_m - 1e-9))
-    dst_transform = from_origin(minx, maxy, resolution_m, resolution_m)
+    dst_transform = Affine(resolution_m, 0.0, minx, 0.0, -resolution_m, maxy)  # north-up, from the top-left
     out = np.full((data.shape[0], height, width), nodata, dtype=data.dtype)
     crs = f"EPSG:{field.epsg}"
     reproject(data, out, src_transform=a, src_crs=crs, src_nodata=nodata, dst_transform=dst_transform, dst_crs=crs,

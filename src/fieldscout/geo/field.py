@@ -11,6 +11,7 @@ outside the polygon are masked out.
 from __future__ import annotations
 
 import functools
+import json
 import logging
 import math
 import warnings
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._io import read_text
 from ..errors import InputError
 from ..grid import FieldGrid
 
@@ -74,7 +76,8 @@ def geodesic_m(lat1: ArrayLike, lon1: ArrayLike, lat2: ArrayLike, lon2: ArrayLik
 
 def _gdal_message(exc: BaseException | None, caught: list) -> str:
     """One line from a pyogrio exception and the GDAL warnings raised while reading."""
-    parts = [str(exc)] if exc is not None else []
+    # GDAL's advice on naming a driver explicitly does not apply to a file we chose the format of
+    parts = [str(exc).split("; It might help")[0]] if exc is not None else []
     parts += [str(w.message) for w in caught]
     text = "; ".join(" ".join(p.split()) for p in parts if p.strip())
     return text[:300] + ("..." if len(text) > 300 else "")
@@ -107,6 +110,17 @@ def _check_kml_coordinates(path: Path) -> None:
                 raise InputError(f"{path}: malformed KML coordinate {shown!r}; expected lon,lat[,alt]")
 
 
+def _explain_json(path: Path) -> None:
+    """GDAL only says it does not recognise a broken GeoJSON file; Python's parser says where it
+    breaks (a nesting too deep for it is a RecursionError, reported the same way)."""
+    try:
+        json.loads(read_text(path, "boundary file"))
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not a readable GeoJSON file (JSON nested too deeply)") from None
+
+
 def _polygonal_parts(geom) -> list:
     """The Polygons in a geometry (a MultiPolygon's parts, a GeometryCollection's polygonal members)."""
     kind = geom.geom_type
@@ -129,6 +143,8 @@ def _read_source(p: Path, layer: str | int | None):
         try:
             layers = pyogrio.list_layers(str(p))
         except (RuntimeError, OSError, ValueError) as exc:
+            if fmt == "GeoJSON":
+                _explain_json(p)
             raise InputError(f"{p}: not a readable {fmt} file ({_gdal_message(exc, caught)})") from None
     names = [str(n) for n, _ in layers]
     kinds = {str(n): str(t) for n, t in layers}
@@ -155,7 +171,11 @@ def _read_source(p: Path, layer: str | int | None):
                 raise InputError(f"{p}: not a readable {fmt} file ({_gdal_message(exc, caught)})") from None
         polys, others = [], set()
         for i, blob in enumerate(wkb):
-            geom = None if blob is None else shapely.from_wkb(blob)
+            try:
+                geom = None if blob is None else shapely.from_wkb(blob)
+            except shapely.errors.GEOSException as exc:  # e.g. a NaN vertex leaves a ring unclosed
+                raise InputError(f"{p}: feature {i} of layer {name!r} has an invalid geometry "
+                                 f"({' '.join(str(exc).split())})") from None
             if geom is None or geom.is_empty:
                 # GDAL drops a corrupt shapefile record or bad GeoJSON coordinates to a null
                 # geometry, with at most a warning: a boundary with a hole in it is not usable
