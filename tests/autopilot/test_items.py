@@ -97,6 +97,9 @@ def test_camera_and_return_options():
         assert land.command == mav.MAV_CMD_NAV_LAND and (land.x, land.y, land.z) == (*HOME[:2], 0.0)
     with pytest.raises(InputError, match="landing approach"):
         build("ardupilot-plane", return_mode="land")
+    airborne = build("px4", takeoff=False)  # a replan uploaded in flight
+    assert airborne[0].role == "survey" and airborne[0].current == 1
+    assert [it.role for it in build("ardupilot-copter", takeoff=False)[:2]] == ["home", "survey"]
 
 
 @pytest.mark.parametrize(("kwargs", "needle"), [

@@ -200,3 +200,11 @@ def test_missing_file_and_non_polygon_layers(tmp_path):
     p = ogr(tmp_path / "pins.gpkg", [Point(1.45, 43.6)], "EPSG:4326", "GPKG", layer="pins", geometry_type="Point")
     with pytest.raises(InputError, match=r"no Polygon or MultiPolygon found \(got Point\)"):
         load_field(p)
+
+
+def test_adjacent_parcels_make_one_field(tmp_path):
+    west = Polygon([(1.450, 43.600), (1.451, 43.600), (1.451, 43.601), (1.450, 43.601)])
+    east = Polygon([(1.451, 43.600), (1.452, 43.600), (1.452, 43.601), (1.451, 43.601)])
+    p = ogr(tmp_path / "parcels.gpkg", [west, east], "EPSG:4326", "GPKG")
+    merged = read_boundary(p)
+    assert merged.geom_type == "Polygon" and merged.area == pytest.approx(west.area + east.area)

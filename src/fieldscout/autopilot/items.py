@@ -115,6 +115,11 @@ class MissionItem:
     mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION
     role: str = field(default="", compare=False)
 
+    def __post_init__(self) -> None:
+        if self.seq < 0 or self.current not in (0, 1) or self.autocontinue not in (0, 1):
+            raise InputError(f"mission item: seq must be >= 0 and current, autocontinue 0 or 1; got seq={self.seq}, "
+                             f"current={self.current}, autocontinue={self.autocontinue}")
+
     @property
     def is_global(self) -> bool:
         """True if x, y are a latitude and longitude."""
@@ -190,7 +195,8 @@ def home_item(lat: float, lon: float, alt_amsl_m: float, *, seq: int = 0, int_fr
 def build_mission(lat: ArrayLike, lon: ArrayLike, *, home: tuple[float, float, float],
                   autopilot: str | Autopilot, altitude_m: float = 20.0, hold_s: float = 4.0,
                   camera: CameraAction = "auto", return_mode: ReturnMode = "rtl",
-                  takeoff_pitch_deg: float = 15.0, int_frames: bool = False) -> list[MissionItem]:
+                  takeoff_pitch_deg: float = 15.0, takeoff: bool = True,
+                  int_frames: bool = False) -> list[MissionItem]:
     """The survey as mission items (``mission_type`` MISSION) for one autopilot.
 
     Parameters
@@ -215,6 +221,10 @@ def build_mission(lat: ArrayLike, lon: ArrayLike, *, home: tuple[float, float, f
         MAV_CMD_NAV_RETURN_TO_LAUNCH, or a waypoint over home then MAV_CMD_NAV_LAND there.
     takeoff_pitch_deg : float
         ArduPlane's NAV_TAKEOFF param1, the minimum climb pitch.
+    takeoff : bool
+        Include the takeoff. Leave it out only for a mission uploaded in flight (a replan):
+        ArduCopter skips a takeoff it is already above, but PX4 flies an airborne takeoff item as
+        a waypoint at the takeoff position, i.e. back over home.
     int_frames : bool
         Use the ``_INT`` frames (MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT).
 
@@ -269,9 +279,10 @@ def build_mission(lat: ArrayLike, lon: ArrayLike, *, home: tuple[float, float, f
     out: list[MissionItem] = []
     if ap.home_at_seq0:
         out.append(home_item(hla, hlo, halt, int_frames=int_frames))
-    out.append(MissionItem(0, rel, mavlink.MAV_CMD_NAV_TAKEOFF,
-                           param1=pitch if ap is Autopilot.ARDUPILOT_PLANE else 0.0, param4=yaw,
-                           x=hla, y=hlo, z=altitude_m, role="takeoff"))
+    if takeoff:
+        out.append(MissionItem(0, rel, mavlink.MAV_CMD_NAV_TAKEOFF,
+                               param1=pitch if ap is Autopilot.ARDUPILOT_PLANE else 0.0, param4=yaw,
+                               x=hla, y=hlo, z=altitude_m, role="takeoff"))
     for k, (a, o) in enumerate(zip(la.tolist(), lo.tolist(), strict=True)):
         out.append(MissionItem(0, rel, mavlink.MAV_CMD_NAV_WAYPOINT, param1=hold, param4=yaw, x=a, y=o,
                                z=altitude_m, role="survey"))

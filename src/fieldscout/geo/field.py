@@ -188,6 +188,8 @@ def _read_source(p: Path, layer: str | int | None):
             else:
                 others.add(geom.geom_type)
         if polys:
+            for w in caught:  # GDAL read it, but said something (e.g. it closed an open ring)
+                log.warning("%s: GDAL: %s", p, " ".join(str(w.message).split()))
             if others:
                 log.warning("%s: layer %r: ignoring %s features beside the polygons", p, name,
                             ", ".join(sorted(others)))
@@ -241,7 +243,7 @@ def _read_checked(path: str | Path, layer: str | int | None, crs):
 
     geom = polys[0] if len(polys) == 1 else MultiPolygon(polys)
     xy = shapely.get_coordinates(geom)
-    if len(polys[0].exterior.coords) < 4:
+    if any(len(poly.exterior.coords) < 4 for poly in polys):
         raise InputError(f"{p}: a polygon needs a closed ring of at least 3 distinct points")
     if not np.isfinite(xy).all():
         raise InputError(f"{p}: the boundary has a non-finite coordinate (NaN or infinity)")
@@ -251,6 +253,13 @@ def _read_checked(path: str | Path, layer: str | int | None, crs):
             lon, lat = xy[np.flatnonzero(bad)[0]]
             raise InputError(f"{p}: coordinate ({lon}, {lat}) is off the globe; GeoJSON is [lon, lat]"
                              " (RFC 7946): are longitude and latitude swapped, or is it projected?")
+    if geom.area <= 0:  # before validity: a flat ring also "self-intersects"
+        raise InputError(f"{p}: the boundary has zero area")
+    if not geom.is_valid and len(polys) > 1 and all(poly.is_valid for poly in polys):
+        # adjacent parcels sharing an edge (or overlapping) make an invalid MultiPolygon: one field
+        geom = shapely.union_all(polys)
+    if not geom.is_valid:
+        raise InputError(f"{p}: invalid polygon ({explain_validity(geom)}); is the boundary self-intersecting?")
     lonlat = geom if src.to_epsg() == 4326 else _project(geom, _transformer(src, 4326))
     ll = shapely.get_coordinates(lonlat)
     if not (np.isfinite(ll).all() and (np.abs(ll[:, 0]) <= 180).all() and (np.abs(ll[:, 1]) <= 90).all()):
@@ -262,10 +271,6 @@ def _read_checked(path: str | Path, layer: str | int | None, crs):
         if west < area.west - pad or east > area.east + pad or south < area.south - pad or north > area.north + pad:
             raise InputError(f"{p}: the boundary falls at lon {west:.3f}..{east:.3f}, lat {south:.3f}..{north:.3f}, "
                              f"outside the area of use of {src.name} ({area.name}); is the CRS right?")
-    if geom.area <= 0:  # before validity: a flat ring also "self-intersects"
-        raise InputError(f"{p}: the boundary has zero area")
-    if not geom.is_valid:
-        raise InputError(f"{p}: invalid polygon ({explain_validity(geom)}); is the boundary self-intersecting?")
     return geom, src, lonlat
 
 
@@ -277,7 +282,8 @@ def read_boundary(path: str | Path, *, layer: str | int | None = None, crs: str 
     path : str or Path
         GeoJSON (RFC 7946 lon/lat, or a legacy ``crs`` member), KML or KMZ, shapefile (its
         ``.prj`` gives the CRS), GeoPackage or FlatGeobuf. All polygons of the chosen layer form
-        the boundary; points and lines beside them are ignored (with a logged warning).
+        the boundary (adjacent parcels are merged); points and lines beside them are ignored
+        (with a logged warning).
     layer : str or int, optional
         The layer to read; default the first layer that holds a polygon.
     crs : str or int, optional
