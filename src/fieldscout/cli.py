@@ -73,24 +73,19 @@ def _load_geofield(args: argparse.Namespace):
 
 
 def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
-    """Read a ``.npy`` of fields, shape (F, rows, cols) or (rows, cols), classes 0..K-1."""
-    p = Path(path)
-    try:
-        arr = np.load(p, allow_pickle=False)
-    except FileNotFoundError:
-        raise InputError(f"{p}: no such file") from None
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{p}: not a readable .npy array ({exc})") from None
-    if arr.ndim == 2:
-        arr = arr[None]
-    if arr.ndim != 3 or 0 in arr.shape:
-        raise InputError(f"{p}: expected fields of shape (count, rows, cols), got {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.integer):
-        raise InputError(f"{p}: fields must hold integer classes, got dtype {arr.dtype}")
-    hi = n_classes - 1 if n_classes is not None else 127
-    if arr.min() < 0 or arr.max() > hi:
-        raise InputError(f"{p}: classes must lie in 0..{hi}, found {arr.min()}..{arr.max()}")
-    return arr
+    """The classes (F, rows, cols) of a truth file (``.npz`` with its K, or a legacy ``.npy``).
+
+    A thin wrapper of :func:`fieldscout.fields.load_truth`: a K that differs from the stored one
+    is refused, and so is a field with plots not surveyed, which the commands that call this
+    cannot mask yet.
+    """
+    from .fields import load_truth
+
+    truth = load_truth(path, n_classes)
+    if truth.n_unknown:
+        raise InputError(f"{path}: {truth.n_unknown} of {truth.mask.size} plots are unknown (not surveyed); "
+                         "this command cannot fly a field with unknown plots yet")
+    return np.array(truth.classes)
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
@@ -328,21 +323,80 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def _cmd_import_table(args: argparse.Namespace) -> int:
-    from .fields import from_table
+    from .fields import builtin, import_table, parse_delimiter, save_truth
 
-    thresholds = None
-    if args.thresholds:
+    def numbers(text: str, option: str) -> list[float]:
         try:
-            thresholds = [float(x) for x in args.thresholds.split(",")]
+            return [float(x) for x in text.split(",")]
         except ValueError:
-            raise InputError(f"--thresholds must be comma-separated numbers, got {args.thresholds!r}") from None
-    truth = from_table(args.table, row_col=(args.row, args.col), value=args.value, classes=args.classes,
-                       thresholds=thresholds)
+            raise InputError(f"{option} must be comma-separated numbers, got {text!r}") from None
+
+    def pair(text: str, option: str) -> tuple[str, str]:
+        parts = [x.strip() for x in text.split(",")]
+        if len(parts) != 2 or not all(parts):
+            raise InputError(f"{option} takes two column names, X,Y; got {text!r}")
+        return parts[0], parts[1]
+
+    where: dict[str, list[str]] = {}
+    for item in args.where or []:
+        name, eq, wanted = item.partition("=")
+        if not eq or not name.strip():
+            raise InputError(f"--where takes COLUMN=VALUE, got {item!r}")
+        where.setdefault(name.strip(), []).append(wanted.strip())
+    value_map: dict[str, float] = {}
+    for item in args.map or []:
+        for entry in item.split(","):
+            text, eq, number = entry.partition("=")
+            if not eq or not text.strip():
+                raise InputError(f"--map takes TEXT=NUMBER[,TEXT=NUMBER...], got {item!r}")
+            value_map[text.strip()] = np.nan if number.strip().upper() == "NA" else numbers(number, "--map")[0]
+    cell = None
+    if args.cell is not None:
+        cell = numbers(args.cell, "--cell")
+        if len(cell) not in (1, 2):
+            raise InputError(f"--cell takes one size or two (along x, along y), got {args.cell!r}")
+        cell = cell[0] if len(cell) == 1 else tuple(cell)
+    options = {
+        "row_col": (args.row, args.col), "value": args.value, "classes": args.classes,
+        "thresholds": numbers(args.thresholds, "--thresholds") if args.thresholds else None,
+        "rule": args.rule, "delimiter": parse_delimiter(args.delimiter), "where": where, "value_map": value_map,
+        "na_values": args.na or (), "xy": pair(args.xy, "--xy") if args.xy else None, "cell": cell,
+        "combine": args.combine, "plot_width_m": args.plot_width, "plot_length_m": args.plot_length,
+        "source": args.source,
+    }
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    np.save(out, truth[None])
-    freq = np.bincount(truth.ravel(), minlength=args.classes) / truth.size
-    print(f"wrote a {truth.shape[0]} x {truth.shape[1]} field to {out}; class frequencies {np.round(freq, 3).tolist()}")
+    if out.suffix.lower() != ".npz":
+        raise InputError(f"--out {out}: truth fields are saved as .npz (classes, mask, K, class rule, plot size, "
+                         "source); name it *.npz")
+    if args.builtin is not None:
+        if args.table is not None:
+            raise InputError("give a table or --builtin, not both")
+        # only what was given on the command line replaces the documented settings
+        defaults = {"row_col": ("row", "col"), "value": "count", "classes": None, "thresholds": None,
+                    "rule": "auto", "delimiter": None, "where": {}, "value_map": {}, "na_values": (), "xy": None,
+                    "cell": None, "combine": None, "plot_width_m": None, "plot_length_m": None, "source": None}
+        given = {k: v for k, v in options.items() if v != defaults[k]}
+        truth = builtin(args.builtin, **given)
+    else:
+        if args.table is None:
+            raise InputError("name the table to import (or --builtin NAME)")
+        options["classes"] = 4 if args.classes is None else args.classes
+        truth = import_table(args.table, **options)
+    save_truth(truth, out)
+    prov = truth.provenance
+    done = [f"delimiter {prov['delimiter']!r}"]
+    if prov.get("row_names_dropped"):
+        done.append("R row names dropped")
+    if prov.get("where"):
+        done.append(f"kept {prov['records']} rows with {' and '.join(prov['where'])}")
+    if prov.get("not_surveyed"):
+        done.append(f"{prov['not_surveyed']} NA values")
+    if prov.get("xy"):
+        done.append(f"samples binned on {prov['cell_m'][0]:g} x {prov['cell_m'][1]:g} m cells")
+    if prov.get("plots_combined"):
+        done.append(f"{prov['plots_combined']} plots combine several records by {prov['combine']}")
+    print(f"wrote {truth.describe()} to {out}")
+    print(f"read {prov['records']} records of {prov['table']}: {'; '.join(done)}")
     return 0
 
 
@@ -416,14 +470,40 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default="fieldscout-campaign", help="output folder (default ./fieldscout-campaign)")
     c.set_defaults(func=_cmd_campaign)
 
-    t = sub.add_parser("import-table", help="turn a quadrat survey table (CSV/TSV) into a truth field .npy")
-    t.add_argument("table", help="CSV or TSV with a header line")
+    from .fields import BUILTINS, COMBINE, MAX_CLASSES, RULES
+
+    t = sub.add_parser("import-table", help="turn a survey table (counts or scores per quadrat) into a truth .npz",
+                       description="Read a survey table into a truth field .npz that stores the classes, the "
+                       "mask of plots not surveyed (NA, empty, '.'), K, the class rule, the plot size and the "
+                       "source. Shipped real fields: " + "; ".join(f"{k}: {v[1]}" for k, v in BUILTINS.items()))
+    t.add_argument("table", nargs="?", help="table with a header line (CSV, semicolon CSV, TSV, whitespace)")
+    t.add_argument("--builtin", choices=list(BUILTINS), help="a real field shipped with fieldscout instead of a table")
     t.add_argument("--row", default="row", help="row column (default 'row')")
     t.add_argument("--col", default="col", help="column column (default 'col')")
-    t.add_argument("--value", default="count", help="count or cover column (default 'count')")
-    t.add_argument("--classes", type=_positive_int, default=4, help="abundance classes K (default 4)")
-    t.add_argument("--thresholds", default=None, help="K-1 ascending cut points, comma-separated (default: quantiles)")
-    t.add_argument("--out", default="field.npy", help="output .npy, shape (1, rows, cols) (default field.npy)")
+    t.add_argument("--value", default="count", help="count or score column (default 'count')")
+    t.add_argument("--xy", metavar="X,Y", help="bin point samples: x and y columns in metres (instead of --row/--col)")
+    t.add_argument("--cell", metavar="SIZE[,SIZE_Y]",
+                   help="with --xy: cell size in metres (default: --plot-length along x, --plot-width along y)")
+    t.add_argument("--combine", choices=list(COMBINE), default=None,
+                   help="several records in one plot or cell (default: mean with --xy, an error without)")
+    t.add_argument("--delimiter", default=None,
+                   help="comma, semicolon, tab, pipe, whitespace or one character (default: sniffed)")
+    t.add_argument("--where", action="append", metavar="COLUMN=VALUE",
+                   help="keep rows where COLUMN equals VALUE (repeat: AND across columns, OR within one)")
+    t.add_argument("--map", action="append", metavar="TEXT=NUMBER,...",
+                   help="categorical values as numbers, e.g. Y=1,N=0 (NUMBER may be NA)")
+    t.add_argument("--na", action="append", metavar="TEXT",
+                   help="another entry meaning 'not surveyed' (always: NA, empty, '.', '*', NaN, N/A)")
+    t.add_argument("--classes", type=_positive_int, default=None,
+                   help=f"abundance classes K, 2..{MAX_CLASSES} (default 4; --builtin: its documented rule)")
+    t.add_argument("--thresholds", default=None, help="K-1 ascending cut points, comma-separated")
+    t.add_argument("--rule", choices=[r for r in RULES if r != "thresholds"], default="auto",
+                   help="without --thresholds: auto (zero-aware when more than 1/K of the values are zero, "
+                   "else quantiles), quantiles or zero-aware (default auto)")
+    t.add_argument("--plot-width", type=float, default=None, help="plot extent across the rows, metres (stored)")
+    t.add_argument("--plot-length", type=float, default=None, help="plot extent along the rows, metres (stored)")
+    t.add_argument("--source", default=None, help="where the data come from, stored with the field (default: path)")
+    t.add_argument("--out", default="field.npz", help="output .npz (default field.npz)")
     t.set_defaults(func=_cmd_import_table)
     return parser
 
