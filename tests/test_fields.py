@@ -239,7 +239,7 @@ def test_binary_endless_and_oversized_tables_are_refused_quickly(tmp_path, monke
         read_table(tmp_path / "nul.csv")
     with pytest.raises(InputError, match="NUL bytes"):
         read_table("/dev/zero")
-    monkeypatch.setattr(fields._table, "MAX_TABLE_BYTES", 1000)
+    monkeypatch.setattr(fields.tables, "MAX_TABLE_BYTES", 1000)
     with pytest.raises(InputError, match="limit for tables"):
         read_table(write(tmp_path, "row,col,count\n" + "1,1,1\n" * 500))
     with pytest.raises(InputError, match="no such table"):
@@ -396,6 +396,8 @@ def test_import_table_cli_happy_paths(tmp_path):
     write(tmp_path, "x,y,count\n0,0,1\n1,1,3\n5,5,4\n", "pts.csv")
     cases = [
         (("semi.csv", "--out", "a.npz"), ["zero-aware: 0 |", "1 NA values", "delimiter ';'"]),
+        (("semi.csv", "--delimiter", "semicolon", "--rule", "quantiles", "--classes", "2", "--out", "a2.npz"),
+         ["quantiles: 0 | 1+", "K = 2"]),
         (("r.txt", "--where", "field=F1", "--classes", "2", "--thresholds", "1", "--out", "b.npz"),
          ["R row names dropped", "field=F1", "(1 unknown)"]),
         (("cat.csv", "--value", "seen", "--map", "Y=1,N=0", "--classes", "2", "--thresholds", "1", "--out", "c.npz"),
@@ -449,6 +451,8 @@ def test_import_table_cli_bad_input_is_one_line_and_status_2(tmp_path):
         ("import-table", "ok.csv", "--xy", "x"),
         ("import-table", "ok.csv", "--xy", "row,col"),
         ("import-table", "ok.csv", "--plot-width", "-2"),
+        ("import-table", "ok.csv", "--xy", "row,col", "--cell", "0"),
+        ("import-table", "ok.csv", "--delimiter", ";"),
         ("import-table", "dup.csv"),
         ("import-table", "cat.csv"),
         ("import-table", "ok.csv", "--builtin", "weeds"),

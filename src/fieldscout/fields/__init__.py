@@ -15,10 +15,10 @@ Limits, checked before anything is allocated: :data:`MAX_PLOTS` plots a field,
 :data:`MAX_CELLS` plots a file, :data:`MAX_TABLE_BYTES` a table, :data:`MAX_CLASSES` classes.
 """
 
-from ._table import DELIMITERS, MAX_TABLE_BYTES, NA_TOKENS, Table, parse_delimiter, read_table
 from .classes import MAX_CLASSES, RULES, UNKNOWN, ClassRule, check_classes, class_rule, discretise
 from .importing import COMBINE, from_table, import_table
 from .shipped import BUILTINS, builtin, builtin_path
+from .tables import DELIMITERS, MAX_TABLE_BYTES, NA_TOKENS, Table, parse_delimiter, read_table
 from .truth import FORMAT, MAX_CELLS, MAX_PLOTS, TruthFields, load_truth, save_truth, truth_from_classes
 
 __all__ = [

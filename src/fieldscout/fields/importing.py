@@ -18,8 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-from ._table import NA_TOKENS, Table, read_table
 from .classes import UNKNOWN, check_classes, class_rule
+from .tables import NA_TOKENS, Table, read_table
 from .truth import MAX_PLOTS, TruthFields
 
 __all__ = ["COMBINE", "from_table", "import_table"]

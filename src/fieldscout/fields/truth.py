@@ -307,6 +307,8 @@ def _from_npz(p: Path, n_classes: int | None) -> TruthFields:
     classes, mask = arrays["classes"], arrays["mask"]
     if classes.dtype != np.int8 or mask.dtype != np.bool_:
         raise InputError(f"{p}: 'classes' must be int8 and 'mask' bool, got {classes.dtype} and {mask.dtype}")
+    if "values" in arrays and arrays["values"].dtype != np.float64:
+        raise InputError(f"{p}: 'values' must be float64, got {arrays['values'].dtype}")
     try:
         stored = check_classes(meta.get("n_classes"), "the stored class count")
         rule = ClassRule.from_dict(meta.get("class_rule") or {})
