@@ -7,7 +7,7 @@ name                    grid         what
                                      insecticide treatments; classes 0 | 1 | 2-3 | 4+ larvae
 ``"larvae-untreated"``  65 x 5       the same, untreated strip only (columns 1-5, ``trt = T1``)
 ``"weeds"``             67 x 10      visual weed score 0-10 per wheat plot (Cullis et al.
-                                     1989), plots 15 m along x 1.8 m across the rows;
+                                     1989), plots 15 m along the rows x 1.8 m across;
                                      classes 0 | 1 | 2 | 3+
 ======================= ============ ======================================================
 
