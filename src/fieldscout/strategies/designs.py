@@ -1,0 +1,881 @@
+"""Systematic designs planned for the whole budget: the honest ``lattice`` baseline.
+
+Today's ``lattice`` flies the densest *whole* design of a short list that fits the budget; at a
+tight budget that is a sparse grid which leaves much of the budget unused. This module finds
+instead the best systematic design *for that budget*:
+
+1. :func:`candidate_designs`: a catalogue of line designs. A design is ``n`` parallel lines
+   (rows, i.e. along the tillage direction, or columns, across it) spread evenly over the
+   field, with every ``s``-th plot of each line observed, optionally staggered by half a step
+   on every other line. It holds every-k-th row / column (``s = 1``), square grids and
+   quincunxes of any spacing, the checkerboard, and today's ten lattices under their names.
+2. :func:`fit_to_budget`: a design's plots in flight order (serpentine from the start side,
+   or out-and-back, which ends near the launch plot), flown the way the mission flies a plan
+   (a plot whose leg, photo and return reserve no longer fit is skipped), then topped up with
+   skipped plots until not one more fits. Budget accounting is the mission's, bit for bit.
+3. :func:`best_design`: the fitted design whose MPM map has the highest expected CES under
+   the prior, estimated on fields sampled from the model; cached per mission key.
+
+Ranking rule
+------------
+Expected CES under the prior is the quantity the baseline is judged by, so designs are ranked
+by it directly: mean CES over ``samples`` fields drawn from the model (same fields for every
+design, so the comparison is paired), the map being the MPM of
+``model.posterior({plot: field[plot] for plot in plots})``. Before scoring, fitted designs
+that are duplicates (same plot set), subsets of another fitted design (fewer observations of
+the same plots never raise the expected utility), or a whole design with fewer lines than a
+whole-fitting sibling of the same family (orientation, step, stagger, order) are dropped. The
+rest is screened on the first ``screen_samples`` fields with a loose BP tolerance, and the
+``keep`` best are scored on all the fields at the default tolerance.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError
+from ..grid import FieldGrid
+
+# The one import of the cost model: it moves to ``fieldscout.costs`` soon.
+from ..mission.costs import CostModel
+from ..mrf.model import PairwiseMRF
+from ..planning import NavigationTask
+
+__all__ = [
+    "COARSE_ABOVE_PLOTS",
+    "RULES",
+    "TODAY_LATTICES",
+    "ChosenDesign",
+    "Design",
+    "best_design",
+    "candidate_designs",
+    "clear_design_cache",
+    "densest_whole",
+    "design_cache_info",
+    "design_ces",
+    "design_maps",
+    "fit_to_budget",
+    "flight_order",
+]
+
+log = logging.getLogger(__name__)
+
+Orientation = Literal["rows", "columns"]
+Order = Literal["serpentine", "out-and-back"]
+ORDERS: tuple[Order, ...] = ("serpentine", "out-and-back")
+
+#: Ranking rules: ``"best"`` (highest expected CES among the fitted catalogue) and
+#: ``"densest-whole"`` (today's ``Lattice``: the densest of :data:`TODAY_LATTICES` whose whole
+#: serpentine fits, kept for the paper reproduction).
+RULES = ("best", "densest-whole")
+
+#: Today's ``Lattice`` designs, dense to sparse: (row step, column step, staggered), rows from
+#: row 0 (a copy of ``strategies.systematic.LATTICES``, so that this module stands alone while
+#: ``strategies/`` is restructured).
+TODAY_LATTICES: dict[str, tuple[int, int, bool]] = {
+    "checkerboard": (1, 2, True),
+    "rows": (2, 1, False),
+    "quincunx-2": (2, 2, True),
+    "grid-2": (2, 2, False),
+    "quincunx-3": (3, 3, True),
+    "grid-3": (3, 3, False),
+    "quincunx-4": (4, 4, True),
+    "grid-4": (4, 4, False),
+    "grid-5": (5, 5, False),
+    "grid-6": (6, 6, False),
+}
+
+#: Above this many plots the catalogue is coarser (about 24 line counts and a few long steps
+#: per orientation) and fewer fields are sampled: one BP run costs ~N, and a larger field
+#: averages its CES over more plots, so fewer fields give the same precision.
+COARSE_ABOVE_PLOTS = 2500
+#: Along-line steps of the full catalogue (every plot .. every 6th plot of a line).
+MAX_STEP = 6
+#: Slack of every budget comparison, as in the mission (``MissionView.affordable_mask``).
+_EPS = 1e-9
+
+
+def _readonly(a: ArrayLike) -> NDArray[np.int64]:
+    out = np.array(a, dtype=np.int64, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+# --------------------------------------------------------------------------------- catalogue
+@dataclass(frozen=True, eq=False)
+class Design:
+    """A systematic design: parallel lines of observed plots.
+
+    Attributes
+    ----------
+    name : str
+        ``"rows-9-step2-staggered"``, or one of :data:`TODAY_LATTICES`.
+    orientation : {"rows", "columns"}
+        Lines along rows (the tillage direction) or along columns (across rows).
+    lines : int
+        Number of lines asked for (lines with no plot inside the field are dropped).
+    step : int
+        Every ``step``-th plot of a line is observed.
+    staggered : bool
+        Every other line shifted by ``step // 2`` plots (checkerboard, quincunx).
+    plots : ndarray of int, shape (n,)
+        The design's plots, line after line in increasing line position, each line in
+        increasing position along it (left to right, or top to bottom).
+    line_starts : ndarray of int, shape (n_lines + 1,)
+        ``plots[line_starts[i]:line_starts[i + 1]]`` is line ``i``.
+    """
+
+    name: str
+    orientation: Orientation
+    lines: int
+    step: int
+    staggered: bool
+    plots: NDArray[np.int64]
+    line_starts: NDArray[np.int64]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "plots", _readonly(self.plots))
+        object.__setattr__(self, "line_starts", _readonly(self.line_starts))
+        if self.line_starts.size < 1 or self.line_starts[0] != 0 or self.line_starts[-1] != self.plots.size:
+            raise InputError(f"design {self.name}: line_starts must run from 0 to {self.plots.size}, "
+                             f"got {self.line_starts.tolist()}")
+
+    @property
+    def n_photos(self) -> int:
+        """Plots in the whole design."""
+        return int(self.plots.size)
+
+    @property
+    def family(self) -> tuple[str, int, bool]:
+        """(orientation, step, staggered): designs that differ only in their number of lines."""
+        return (self.orientation, self.step, self.staggered)
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """orientation, lines, step, staggered (and today's lattices: their row step)."""
+        out: dict[str, Any] = {"orientation": self.orientation, "lines": self.lines, "step": self.step,
+                               "staggered": self.staggered}
+        if self.name in TODAY_LATTICES:
+            out["line_step"] = TODAY_LATTICES[self.name][0]
+        return out
+
+    def line_plots(self) -> list[NDArray[np.int64]]:
+        """The lines, each an array of plots in increasing position along it."""
+        s = self.line_starts
+        return [self.plots[s[i]:s[i + 1]] for i in range(s.size - 1)]
+
+
+def _build(grid: FieldGrid, inside: NDArray[np.bool_], name: str, orientation: Orientation,
+           positions: NDArray[np.int64], step: int, staggered: bool, requested: int) -> Design:
+    """A design of lines at ``positions``, every ``step``-th plot along each, centred."""
+    extent = grid.cols if orientation == "rows" else grid.rows  # plots along one line
+    first = ((extent - 1) % step) // 2  # centre the pattern: equal margins at both ends
+    lines, starts = [], [0]
+    for i, pos in enumerate(positions.tolist()):
+        off = (first + (step // 2 if staggered and i % 2 else 0)) % step
+        along = np.arange(off, extent, step, dtype=np.int64)
+        plots = pos * grid.cols + along if orientation == "rows" else along * grid.cols + pos
+        plots = plots[inside[plots]]
+        if plots.size:
+            lines.append(plots)
+            starts.append(starts[-1] + plots.size)
+    flat = np.concatenate(lines) if lines else np.zeros(0, dtype=np.int64)
+    return Design(name, orientation, requested, step, staggered, flat, np.asarray(starts))
+
+
+def _today(grid: FieldGrid, inside: NDArray[np.bool_], name: str) -> Design:
+    dr, dc, stagger = TODAY_LATTICES[name]
+    rows = np.arange(0, grid.rows, dr, dtype=np.int64)
+    lines, starts = [], [0]
+    for r in rows.tolist():
+        shift = dc // 2 if stagger and (r // dr) % 2 else 0
+        plots = r * grid.cols + np.arange(shift, grid.cols, dc, dtype=np.int64)
+        plots = plots[inside[plots]]
+        if plots.size:
+            lines.append(plots)
+            starts.append(starts[-1] + plots.size)
+    flat = np.concatenate(lines) if lines else np.zeros(0, dtype=np.int64)
+    return Design(name, "rows", int(rows.size), dc, stagger, flat, np.asarray(starts))
+
+
+def _line_counts(extent: int, coarse: bool) -> list[int]:
+    if not coarse:
+        return list(range(1, extent + 1))
+    # about 20 counts, evenly spaced on a log scale: each line spacing ~25 % from the next
+    return sorted({int(n) for n in np.round(np.geomspace(1, extent, 20))})
+
+
+def _steps(extent: int, coarse: bool) -> list[int]:
+    steps = set(range(1, min(MAX_STEP, extent) + 1))
+    if coarse and extent // 3 > MAX_STEP:
+        # long lines of a large field under the energy model need spacings beyond 6 plots
+        steps |= {int(s) for s in np.round(np.geomspace(MAX_STEP, extent // 3, 5))}
+    return sorted(steps)
+
+
+def _check_mask(grid: FieldGrid, mask: ArrayLike | None) -> NDArray[np.bool_]:
+    if mask is None:
+        return np.ones(grid.n_plots, dtype=bool)
+    m = np.asarray(mask, dtype=bool).ravel()
+    if m.shape != (grid.n_plots,):
+        raise InputError(f"mask must have {grid.n_plots} entries (one per plot), got {np.asarray(mask).shape}")
+    return m
+
+
+_CATALOGUES: OrderedDict[tuple, list[Design]] = OrderedDict()
+
+
+def candidate_designs(grid: FieldGrid, mask: ArrayLike | None = None, *,
+                      coarse: bool | None = None) -> list[Design]:
+    """The catalogue of systematic designs on ``grid`` (plots outside ``mask`` left out).
+
+    Today's ten lattices come first (under their names), then for each orientation (lines
+    along rows, lines along columns), each number of lines ``n`` (evenly spread:
+    line ``i`` at ``floor((i + 1/2) * extent / n)``), each step ``s`` in 1..6 along the line
+    and, for ``s > 1``, plain or staggered. Designs with the same lines as an earlier one are
+    left out (e.g. ``rows-17-step2-staggered`` is today's ``checkerboard`` on 17 rows).
+
+    Parameters
+    ----------
+    grid : FieldGrid
+    mask : array of bool (N,), optional
+        Plots inside the field; default all.
+    coarse : bool, optional
+        A coarser catalogue (about 24 line counts per orientation, a few steps beyond 6);
+        default: when the grid has more than :data:`COARSE_ABOVE_PLOTS` plots.
+
+    Returns
+    -------
+    list of Design
+        In a fixed order (the tie-break of the ranking).
+
+    Examples
+    --------
+    >>> names = [d.name for d in candidate_designs(FieldGrid(3, 4))]
+    >>> names[:2], "rows-2-step2-staggered" in names, len(names)
+    (['checkerboard', 'rows'], True, 38)
+    """
+    inside = _check_mask(grid, mask)
+    coarse = grid.n_plots > COARSE_ABOVE_PLOTS if coarse is None else bool(coarse)
+    key = (grid.rows, grid.cols, grid.plot_size_m, inside.tobytes(), coarse)
+    if key in _CATALOGUES:
+        _CATALOGUES.move_to_end(key)
+        return list(_CATALOGUES[key])
+    designs = [_today(grid, inside, name) for name in TODAY_LATTICES]
+    orientation: Orientation
+    for orientation in ("rows", "columns"):
+        across = grid.rows if orientation == "rows" else grid.cols  # number of possible lines
+        along = grid.cols if orientation == "rows" else grid.rows
+        for n in _line_counts(across, coarse):
+            positions = ((2 * np.arange(n) + 1) * across) // (2 * n)
+            for s in _steps(along, coarse):
+                for stag in ((False, True) if s > 1 and n > 1 else (False,)):
+                    name = f"{orientation}-{n}-step{s}" + ("-staggered" if stag else "")
+                    designs.append(_build(grid, inside, name, orientation, positions, s, stag, n))
+    seen: set[tuple[str, bytes, bytes]] = set()
+    unique = []
+    for d in designs:
+        sig = (d.orientation, d.plots.tobytes(), d.line_starts.tobytes())
+        if d.n_photos and sig not in seen:
+            seen.add(sig)
+            unique.append(d)
+    _CATALOGUES[key] = unique
+    if len(_CATALOGUES) > 16:
+        _CATALOGUES.popitem(last=False)
+    return list(unique)
+
+
+# ------------------------------------------------------------------------------- flight order
+def _serpentine(lines: Sequence[NDArray[np.int64]], grid: FieldGrid, start: int, metric: str,
+                first_forward: bool | None = None) -> NDArray[np.int64]:
+    """Lines flown in the given sequence, alternating direction; the first line from its end
+    nearest ``start`` (or forward when ``first_forward``)."""
+    if not lines:
+        return np.zeros(0, dtype=np.int64)
+    head = lines[0]
+    if first_forward is None:
+        ends = grid.distance_m(start, np.array([head[0], head[-1]]), metric)
+        first_forward = bool(ends[0] <= ends[1])
+    out = [ln if (k % 2 == 0) == first_forward else ln[::-1] for k, ln in enumerate(lines)]
+    return np.concatenate(out)
+
+
+def flight_order(design: Design, grid: FieldGrid, start: int, order: Order = "serpentine",
+                 metric: str = "manhattan") -> NDArray[np.int64]:
+    """The design's plots in flight order from ``start``.
+
+    ``"serpentine"``: line after line from the line nearest ``start``, alternating direction,
+    the first line from its end nearest ``start``. ``"out-and-back"``: every other line going
+    away (lines 0, 2, 4, ...), the lines in between on the way back, so that the flight ends
+    near where it began (under a return-to-launch reserve the way home is short) and a
+    truncated flight still spans the field at half the density.
+
+    Examples
+    --------
+    >>> g = FieldGrid(3, 3)
+    >>> d = [d for d in candidate_designs(g) if d.name == "rows-3-step1"][0]
+    >>> flight_order(d, g, start=6).tolist()
+    [6, 7, 8, 5, 4, 3, 0, 1, 2]
+    >>> flight_order(d, g, start=6, order="out-and-back").tolist()
+    [6, 7, 8, 2, 1, 0, 3, 4, 5]
+    """
+    lines = design.line_plots()
+    if not lines:
+        return np.zeros(0, dtype=np.int64)
+    # lines are parallel: fly from the side of the field nearest the start
+    r, c = grid.rowcol(int(start))
+    pos = r if design.orientation == "rows" else c
+
+    def line_pos(ln: NDArray[np.int64]) -> int:
+        lr, lc = divmod(int(ln[0]), grid.cols)
+        return lr if design.orientation == "rows" else lc
+
+    if abs(pos - line_pos(lines[-1])) < abs(pos - line_pos(lines[0])):
+        lines = lines[::-1]
+    if order == "out-and-back":
+        lines = lines[0::2] + lines[1::2][::-1]
+    elif order != "serpentine":
+        raise InputError(f"unknown flight order {order!r}; choose from {', '.join(ORDERS)}")
+    return _serpentine(lines, grid, int(start), metric)
+
+
+# ----------------------------------------------------------------------------- budget fitting
+class _Legs:
+    """``grid.distance_m(a, b, metric)`` for arrays of plots, without its input checks.
+
+    The distance between two plots depends only on their row and column offsets, so one call
+    ``grid.distance_m(0, every plot, metric)`` tabulates every value the grid would return,
+    bit for bit; fitting the catalogue then costs table look-ups (the checks were most of it).
+    """
+
+    def __init__(self, grid: FieldGrid, metric: str):
+        self.cols = grid.cols
+        self.table = grid.distance_m(0, np.arange(grid.n_plots), metric).reshape(grid.shape)  # type: ignore[arg-type]
+
+    def __call__(self, a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+        ra, ca = np.divmod(a, self.cols)
+        rb, cb = np.divmod(b, self.cols)
+        return self.table[np.abs(ra - rb), np.abs(ca - cb)]
+
+
+@dataclass(frozen=True)
+class _Flight:
+    """What flying a sequence the mission's way leaves: plots flown, metres, budget use."""
+
+    plots: NDArray[np.int64]
+    metres: float  # legs flown, without the return
+    budget_used: float  # return leg included under return-to-launch
+
+
+def _fly(seq: NDArray[np.int64], grid: FieldGrid, cm: CostModel, budget: float, start: int, launch: int,
+         max_observations: int, *, fill: bool, legs_m: _Legs | None = None) -> _Flight:
+    """Fly ``seq`` as the mission flies a plan, and with ``fill`` top it up.
+
+    The mission skips a plot whose leg, photo (and return from it) no longer fit the remaining
+    budget, and goes on with the rest of the plan; it stops at the sampling limit. Each pass
+    below does the same, one vectorised run of consecutively affordable plots at a time. With
+    ``fill``, further passes over the skipped plots (in sequence order) follow until a pass
+    adds none: then not one plot of the design fits any more. The arithmetic is the mission's
+    (``remaining = budget - budget_use(distance, photos)``, distance accumulated leg by leg,
+    ``need = per_m * leg + per_photo (+ per_m * return)``, 1e-9 slack), so a mission flying the
+    result flies every plot of it.
+    """
+    dist_m = _Legs(grid, cm.metric) if legs_m is None else legs_m
+    per_m, per_photo = cm.budget_per_m, cm.budget_per_observation
+    seq = np.asarray(seq, dtype=np.int64)
+    home = dist_m(seq, launch) if cm.return_to_launch and seq.size else None
+    taken = np.zeros(seq.size, dtype=bool)
+    flown: list[NDArray[np.int64]] = []
+    pos, dist, n = int(start), 0.0, 0
+    while n < max_observations:
+        todo = np.flatnonzero(~taken)
+        added = 0
+        k = 0
+        chunk = 64  # a tight budget stops a run early: look ahead in growing chunks
+        while k < todo.size and n < max_observations:
+            rest = todo[k:k + chunk]
+            stops = np.concatenate(([pos], seq[rest]))
+            legs = dist_m(stops[:-1], stops[1:])
+            # add.accumulate adds leg after leg, as the vehicle does: bit-identical distances
+            cum = np.cumsum(np.concatenate(([dist], legs)))
+            remaining = budget - cm.budget_use(cum[:-1], n + np.arange(rest.size))
+            need = per_m * legs + per_photo
+            if home is not None:
+                need = need + per_m * home[rest]
+            ok = need <= remaining + _EPS
+            run = min(rest.size if ok.all() else int(np.argmin(ok)), max_observations - n)
+            if run:
+                taken[rest[:run]] = True
+                flown.append(seq[rest[:run]])
+                pos, dist, n = int(seq[rest[run - 1]]), float(cum[run]), n + run
+                k += run
+                added += run
+                chunk *= 4
+                continue
+            # the next plot does not fit from here: the mission skips on to the first that does
+            rest = todo[k:]
+            leg0 = dist_m(pos, seq[rest])
+            need0 = per_m * leg0 + per_photo
+            if home is not None:
+                need0 = need0 + per_m * home[rest]
+            ok0 = need0 <= budget - cm.budget_use(dist, n) + _EPS
+            if not ok0.any():
+                break
+            k += int(np.argmax(ok0))
+        if not fill or added == 0:
+            break
+    plots = np.concatenate(flown) if flown else np.zeros(0, dtype=np.int64)
+    back = float(dist_m(pos, launch)) if cm.return_to_launch and n else 0.0
+    return _Flight(plots, dist, float(cm.budget_use(dist + back, n)))
+
+
+def _check_mission(grid: FieldGrid, budget: float, start: int, launch: int, max_observations: int,
+                   ) -> tuple[float, int, int, int]:
+    if isinstance(budget, bool) or not isinstance(budget, int | float | np.number) or not budget >= 0:
+        raise InputError(f"budget must be a non-negative number, got {budget!r}")
+    if isinstance(max_observations, bool) or not isinstance(max_observations, int | np.integer):
+        raise InputError(f"max_observations must be an integer, got {max_observations!r}")
+    start = int(grid.check_plots(start, "start plot"))
+    launch = int(grid.check_plots(launch, "launch plot"))
+    return float(budget), start, launch, max(int(max_observations), 0)
+
+
+def _fit(design: Design, cm: CostModel, budget: float, start: int, launch: int, max_observations: int,
+         grid: FieldGrid, order: Order, legs_m: _Legs | None = None) -> _Flight:
+    seq = flight_order(design, grid, start, order, cm.metric)
+    return _fly(seq, grid, cm, budget, start, launch, max_observations, fill=True, legs_m=legs_m)
+
+
+def fit_to_budget(design: Design, cost_model: CostModel, budget: float, start: int, launch: int,
+                  max_observations: int, grid: FieldGrid, *, order: Order | Literal["auto"] = "auto",
+                  ) -> list[int]:
+    """The design's plots in flight order, as many as the budget and the sampling limit allow.
+
+    The plots are ordered by :func:`flight_order` and flown the mission's way (a plot whose
+    leg, photo and return reserve no longer fit is skipped, the rest goes on), then skipped
+    plots are added while one still fits. So the result never exceeds the budget, the return
+    to ``launch`` included when ``cost_model.return_to_launch``, nor ``max_observations``, and
+    no unflown plot of the design would fit after its last plot. A mission flying it (with the
+    same budget, from ``start``) flies all of it.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`candidate_designs` (its plots already lie inside the field mask).
+    cost_model : CostModel
+    budget : float
+        In the cost model's unit (metres or joules), for the flight from ``start``.
+    start, launch : int
+        The plot the flight begins over, and the launch plot the return leg goes to.
+    max_observations : int
+        The sampling limit.
+    grid : FieldGrid
+    order : {"auto", "serpentine", "out-and-back"}
+        ``"auto"``: serpentine; under a return-to-launch reserve the order (of the two) that
+        flies more photos, then uses less budget.
+
+    Returns
+    -------
+    list of int
+        Plots in flight order.
+
+    See Also
+    --------
+    best_design : the fitted design that maps best.
+    """
+    budget, start, launch, max_observations = _check_mission(grid, budget, start, launch, max_observations)
+    if order == "auto":
+        orders: tuple[Order, ...] = ORDERS if cost_model.return_to_launch else ("serpentine",)
+        fits = [_fit(design, cost_model, budget, start, launch, max_observations, grid, o) for o in orders]
+        best = min(fits, key=lambda f: (-f.plots.size, f.budget_used))
+    else:
+        best = _fit(design, cost_model, budget, start, launch, max_observations, grid, order)
+    return best.plots.tolist()
+
+
+def densest_whole(model: PairwiseMRF, cost_model: CostModel, budget: float, start: int, launch: int,
+                  max_observations: int) -> tuple[str, list[int]]:
+    """Today's ``Lattice`` rule: the densest of :data:`TODAY_LATTICES` whose whole serpentine
+    (route measured by the navigation task, return included) fits, else the sparsest, flown
+    until the budget stops it.
+
+    Returns
+    -------
+    (name, plots)
+        The design's name and the plots a mission flies, in order.
+    """
+    grid = model.grid
+    budget, start, launch, max_observations = _check_mission(grid, budget, start, launch, max_observations)
+    rows, cols = grid.shape
+    start_row = grid.rowcol(start)[0]
+    inside = model.mask
+    task = NavigationTask(grid=grid, start=start, goals=(), metric=cost_model.metric,
+                          return_to=launch if cost_model.return_to_launch else None)
+    chosen, plan = "", np.zeros(0, dtype=np.int64)
+    for name, (dr, dc, stagger) in TODAY_LATTICES.items():
+        row_ids = list(range(0, rows, dr))
+        if abs(start_row - row_ids[-1]) < abs(start_row - row_ids[0]):
+            row_ids = row_ids[::-1]
+        seq = []
+        for k, r in enumerate(row_ids):
+            shift = dc // 2 if stagger and (r // dr) % 2 else 0
+            cs = np.arange(shift, cols, dc)
+            seq.append(r * cols + (cs[::-1] if k % 2 else cs))
+        plots = np.concatenate(seq)
+        plots = plots[inside[plots]]
+        chosen, plan = name, plots[:max_observations]
+        # a design a little over the sampling limit is flown to the limit (as ``Lattice`` does)
+        if plots.size <= 1.1 * max_observations:
+            metres = task.route_length_m(plan.tolist())
+            if cost_model.budget_use(metres, plan.size) <= budget + _EPS:
+                break
+    flight = _fly(plan, grid, cost_model, budget, start, launch, max_observations, fill=False)
+    return chosen, flight.plots.tolist()
+
+
+# ------------------------------------------------------------------------------------ scoring
+def design_maps(model: PairwiseMRF, plots: Sequence[int], truths: ArrayLike, **bp_options: Any,
+                ) -> NDArray[np.int64]:
+    """The MPM map given the true classes of ``plots``, for each field of ``truths``.
+
+    The map a mission that observed exactly ``plots`` (with a perfect camera) ends with:
+    ``model.posterior({p: truth[p] for p in plots}).map()``.
+
+    Parameters
+    ----------
+    model : PairwiseMRF
+    plots : sequence of int
+    truths : array, shape (F, rows, cols) or (F, N)
+    **bp_options
+        Passed to :meth:`PairwiseMRF.posterior` (``tol``...).
+
+    Returns
+    -------
+    ndarray of int, shape (F, N)
+    """
+    t = np.asarray(truths)
+    t = t.reshape(t.shape[0], -1) if t.ndim > 1 else t[None]
+    if t.shape[1] != model.grid.n_plots:
+        raise InputError(f"truth fields have {t.shape[1]} plots, the model's grid {model.grid.n_plots}")
+    p = np.asarray(plots, dtype=np.int64)
+    return np.stack([model.posterior((p, f[p].astype(np.int64)), **bp_options).map() for f in t])
+
+
+def design_ces(model: PairwiseMRF, plots: Sequence[int], truths: ArrayLike, *,
+               region: ArrayLike | None = None, **bp_options: Any) -> NDArray[np.float64]:
+    """CES of the map of each field of ``truths`` given ``plots`` (see :func:`design_maps`),
+    over the plots inside the field (and inside ``region``, a boolean (N,) mask, if given).
+
+    Returns
+    -------
+    ndarray, shape (F,)
+    """
+    maps = design_maps(model, plots, truths, **bp_options)
+    t = np.asarray(truths).reshape(maps.shape)
+    keep = model.mask if region is None else model.mask & np.asarray(region, dtype=bool).ravel()
+    return (maps[:, keep] == t[:, keep]).mean(axis=1)
+
+
+@dataclass(frozen=True)
+class ChosenDesign:
+    """The design a ranking picked, fitted to the budget.
+
+    Attributes
+    ----------
+    name : str
+        Catalogue name (``"rows-9-step1"``, ``"checkerboard"``...).
+    params : dict
+        orientation, lines, step, staggered.
+    order : str
+        ``"serpentine"`` or ``"out-and-back"``.
+    plots : tuple of int
+        What to fly, in order.
+    budget_used : float
+        Flight and photos, the return leg included under return-to-launch, in budget units.
+    expected_ces : float
+        Mean CES of its MPM map over the sampled fields.
+    ces_se : float
+        Standard error of that mean (over fields).
+    samples : int
+        Fields it was scored on.
+    rule : str
+        The ranking rule (:data:`RULES`).
+    fitted, scored : int
+        Fitted designs after pruning, and designs scored on every field.
+    runners_up : tuple of (str, str, float)
+        The next best (name, order, expected CES), up to 4.
+    """
+
+    name: str
+    params: dict[str, Any]
+    order: str
+    plots: tuple[int, ...]
+    budget_used: float
+    expected_ces: float
+    ces_se: float
+    samples: int
+    rule: str
+    fitted: int = 0
+    scored: int = 0
+    runners_up: tuple[tuple[str, str, float], ...] = field(default=())
+
+    @property
+    def photos(self) -> int:
+        return len(self.plots)
+
+
+# ------------------------------------------------------------------------------------ caching
+_RANKINGS: OrderedDict[tuple, ChosenDesign] = OrderedDict()
+_FIELDS: OrderedDict[tuple, NDArray[np.int8]] = OrderedDict()
+_STATS = {"hits": 0, "misses": 0}
+#: Rankings kept in process (a campaign flies hundreds of missions under a few keys).
+CACHE_SIZE = 256
+
+
+def _model_key(model: PairwiseMRF) -> bytes:
+    h = hashlib.blake2b(digest_size=16)
+    g = model.grid
+    h.update(np.array([g.rows, g.cols, model.n_classes], dtype=np.int64).tobytes())
+    h.update(np.float64(g.plot_size_m).tobytes())
+    for a in (model.log_along, model.log_across, model.log_unary):
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(np.packbits(model.mask).tobytes())
+    return h.digest()
+
+
+def _sampled_fields(model: PairwiseMRF, mkey: bytes, samples: int, seed: int) -> NDArray[np.int8]:
+    key = (mkey, samples, seed)
+    if key not in _FIELDS:
+        log.info("sampling %d fields of %r (seed %d) to rank designs", samples, model, seed)
+        _FIELDS[key] = model.sample(samples, seed=seed).reshape(samples, -1)
+        if len(_FIELDS) > 16:
+            _FIELDS.popitem(last=False)
+    _FIELDS.move_to_end(key)
+    return _FIELDS[key]
+
+
+def design_cache_info() -> dict[str, int]:
+    """Rankings answered from the cache (``hits``), computed (``misses``), and held (``size``)."""
+    return {**_STATS, "size": len(_RANKINGS)}
+
+
+def clear_design_cache() -> None:
+    """Forget every cached ranking, sampled field and catalogue."""
+    _RANKINGS.clear()
+    _FIELDS.clear()
+    _CATALOGUES.clear()
+    _ORDERS_CACHE.clear()
+    _STATS.update(hits=0, misses=0)
+
+
+# ------------------------------------------------------------------------------------ ranking
+def _prune(cands: list[tuple[Design, Order, _Flight]], n_plots: int) -> list[tuple[Design, Order, _Flight]]:
+    """Drop duplicate plot sets, subsets of another candidate, and whole designs with fewer
+    lines than a whole-fitting sibling (same family and order)."""
+    # a duplicate keeps the first (catalogue order), or the cheaper flight of the same set
+    by_set: dict[bytes, int] = {}
+    kept: list[tuple[Design, Order, _Flight]] = []
+    for c in cands:
+        sig = np.sort(c[2].plots).tobytes()
+        if sig in by_set:
+            j = by_set[sig]
+            if c[2].budget_used < kept[j][2].budget_used:
+                kept[j] = c
+            continue
+        by_set[sig] = len(kept)
+        kept.append(c)
+    # within a family, a design whose whole plot set fits with room to spare loses to the
+    # densest whole-fitting sibling: more lines over the same field, more evidence everywhere
+    densest: dict[tuple, int] = {}
+    for d, o, f in kept:
+        if d.name not in TODAY_LATTICES and f.plots.size == d.n_photos:
+            key = (*d.family, o)
+            densest[key] = max(densest.get(key, 0), d.lines)
+    kept = [(d, o, f) for d, o, f in kept
+            if d.name in TODAY_LATTICES or f.plots.size < d.n_photos or d.lines >= densest[(*d.family, o)]]
+    if len(kept) < 2:
+        return kept
+    # subsets: observing fewer of the same plots never raises the expected utility
+    member = np.zeros((len(kept), n_plots), dtype=bool)
+    for i, (_, _, f) in enumerate(kept):
+        member[i, f.plots] = True
+    words = _pack_words(member)
+    size = member.sum(axis=1)
+    dominated = np.zeros(len(kept), dtype=bool)
+    for i in range(len(kept)):
+        # A is inside B when no word of A has a bit that B lacks
+        inside = ~np.any(words[i] & ~words, axis=1)
+        dominated[i] = np.any(inside & (size > size[i]))
+    return [c for c, d in zip(kept, dominated, strict=True) if not d]
+
+
+def _pack_words(member: NDArray[np.bool_]) -> NDArray[np.uint64]:
+    """Boolean rows as bitsets of 64-bit words (a subset test per pair is then ~N/64 ANDs)."""
+    bytes_ = np.packbits(member, axis=1)
+    pad = (-bytes_.shape[1]) % 8
+    return np.ascontiguousarray(np.pad(bytes_, ((0, 0), (0, pad)))).view(np.uint64)
+
+
+def _mean_ces(model: PairwiseMRF, plots: NDArray[np.int64], fields: NDArray[np.int8],
+              **bp_options: Any) -> NDArray[np.float64]:
+    return design_ces(model, plots, fields, on_nonconvergence="ignore", **bp_options)
+
+
+def best_design(
+    model: PairwiseMRF,
+    cost_model: CostModel,
+    budget: float,
+    start: int,
+    launch: int,
+    max_observations: int,
+    *,
+    samples: int = 16,
+    seed: int = 0,
+    rule: str = "best",
+    screen_samples: int = 2,
+    screen_tol: float = 0.1,
+    keep: int = 16,
+) -> ChosenDesign:
+    """The systematic design that maps best within the budget and the sampling limit.
+
+    Every design of :func:`candidate_designs` (on the model's mask) is fitted to the budget
+    in both flight orders (:func:`fit_to_budget`); duplicates and dominated fits are pruned;
+    the rest are ranked by their expected CES under the prior: the mean CES of the MPM map
+    over ``samples`` fields drawn from ``model`` (``model.sample(samples, seed=seed)``), the
+    same fields for every design. The ``screen_samples`` first fields (one above
+    :data:`COARSE_ABOVE_PLOTS` plots), with BP tolerance ``screen_tol``, pick the ``keep``
+    designs that are scored on all the fields at the default tolerance. Ties go to
+    the smaller budget use, then the catalogue order. Same arguments, same design, bit for bit;
+    the answer is cached in-process per (model potentials, grid, mask, cost model, budget,
+    start, launch, sampling limit, options).
+
+    Parameters
+    ----------
+    model : PairwiseMRF
+        The prior (its mask: plots never photographed).
+    cost_model : CostModel
+    budget : float
+        In the cost model's unit.
+    start, launch : int
+        The plot the flight begins over, and the launch plot (return leg).
+    max_observations : int
+        The sampling limit.
+    samples : int
+        Fields to score on; above :data:`COARSE_ABOVE_PLOTS` plots scaled down with the field
+        size (at least 4), the catalogue being coarser too.
+    seed : int
+        Seed of the sampled fields.
+    rule : {"best", "densest-whole"}
+        ``"densest-whole"``: today's ``Lattice`` choice (:func:`densest_whole`), scored on the
+        same fields.
+    screen_samples, screen_tol, keep
+        The screening stage.
+
+    Returns
+    -------
+    ChosenDesign
+
+    See Also
+    --------
+    fit_to_budget, candidate_designs, densest_whole
+    """
+    if rule not in RULES:
+        raise InputError(f"unknown design rule {rule!r}; choose from {', '.join(RULES)}")
+    grid = model.grid
+    budget, start, launch, max_observations = _check_mission(grid, budget, start, launch, max_observations)
+    for name, v in (("samples", samples), ("screen_samples", screen_samples), ("keep", keep)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+            raise InputError(f"{name} must be a positive integer, got {v!r}")
+    mkey = _model_key(model)
+    key = (mkey, cost_model, budget, start, launch, max_observations, int(samples), int(seed), rule,
+           int(screen_samples), float(screen_tol), int(keep))
+    if key in _RANKINGS:
+        _STATS["hits"] += 1
+        _RANKINGS.move_to_end(key)
+        return _RANKINGS[key]
+    _STATS["misses"] += 1
+    n = grid.n_plots
+    # a larger field averages its CES over more plots: fewer fields give the same precision
+    n_fields = int(samples) if n <= COARSE_ABOVE_PLOTS else max(4, math.ceil(samples * COARSE_ABOVE_PLOTS / n))
+    n_fields = min(n_fields, int(samples))
+    fields = _sampled_fields(model, mkey, n_fields, int(seed))
+    if rule == "densest-whole":
+        name, plots = densest_whole(model, cost_model, budget, start, launch, max_observations)
+        arr = np.asarray(plots, dtype=np.int64)
+        flight = _fly(arr, grid, cost_model, budget, start, launch, max_observations, fill=False)
+        scores = _mean_ces(model, arr, fields)
+        params = _today(grid, model.mask, name).params
+        chosen = ChosenDesign(name, params, "serpentine", tuple(plots), flight.budget_used, float(scores.mean()),
+                              _se(scores), n_fields, rule, 1, 1)
+        return _remember(key, chosen)
+
+    designs, seqs = _catalogue_orders(grid, model.mask, start, cost_model.metric)
+    legs_m = _Legs(grid, cost_model.metric)
+    cands = [(designs[i // len(ORDERS)], ORDERS[i % len(ORDERS)],
+              _fly(seq, grid, cost_model, budget, start, launch, max_observations, fill=True, legs_m=legs_m))
+             for i, seq in enumerate(seqs)]
+    pruned = _prune(cands, n)
+    log.info("%d designs x %d orders fitted to %.6g %s; %d left after pruning", len(designs), len(ORDERS),
+             budget, cost_model.budget_unit, len(pruned))
+    finalists = pruned
+    # one field of a large grid averages over as many plots as many small fields
+    screen = min(int(screen_samples) if n <= COARSE_ABOVE_PLOTS else 1, n_fields)
+    if n > COARSE_ABOVE_PLOTS:
+        keep = max(4, math.ceil(keep * COARSE_ABOVE_PLOTS / n))
+    if len(pruned) > keep:
+        rough = np.array([_mean_ces(model, f.plots, fields[:screen], tol=screen_tol).mean()
+                          for _, _, f in pruned])
+        # stable: ties keep the catalogue order
+        best_first = np.argsort(-rough, kind="stable")[:keep]
+        finalists = [pruned[i] for i in np.sort(best_first)]
+        log.info("screened %d designs on %d fields; scoring the best %d on %d fields",
+                 len(pruned), screen, len(finalists), n_fields)
+    scores = [_mean_ces(model, f.plots, fields) for _, _, f in finalists]
+    means = np.array([s.mean() for s in scores])
+    used = np.array([f.budget_used for _, _, f in finalists])
+    rank = np.lexsort((np.arange(len(finalists)), used, -means))  # CES, then budget, then catalogue
+    d, o, f = finalists[rank[0]]
+    runners = tuple((finalists[i][0].name, finalists[i][1], float(means[i])) for i in rank[1:5])
+    chosen = ChosenDesign(d.name, d.params, o, tuple(f.plots.tolist()), f.budget_used, float(means[rank[0]]),
+                          _se(scores[rank[0]]), n_fields, rule, len(pruned), len(finalists), runners)
+    log.info("best design for %.6g %s: %s (%s), %d photos, expected CES %.3f +- %.3f", budget,
+             cost_model.budget_unit, d.name, o, chosen.photos, chosen.expected_ces, chosen.ces_se)
+    return _remember(key, chosen)
+
+
+_ORDERS_CACHE: OrderedDict[tuple, tuple[list[Design], list[NDArray[np.int64]]]] = OrderedDict()
+
+
+def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metric: str,
+                      ) -> tuple[list[Design], list[NDArray[np.int64]]]:
+    """The catalogue and each design's flight orders (``ORDERS`` per design, design-major),
+    cached: they depend on the start plot but not on the budget."""
+    key = (grid.rows, grid.cols, grid.plot_size_m, mask.tobytes(), start, metric)
+    if key not in _ORDERS_CACHE:
+        designs = candidate_designs(grid, mask)
+        seqs = [flight_order(d, grid, start, o, metric) for d in designs for o in ORDERS]
+        _ORDERS_CACHE[key] = (designs, seqs)
+        if len(_ORDERS_CACHE) > 16:
+            _ORDERS_CACHE.popitem(last=False)
+    _ORDERS_CACHE.move_to_end(key)
+    return _ORDERS_CACHE[key]
+
+
+def _se(scores: NDArray[np.float64]) -> float:
+    return float(scores.std(ddof=1) / np.sqrt(scores.size)) if scores.size > 1 else 0.0
+
+
+def _remember(key: tuple, chosen: ChosenDesign) -> ChosenDesign:
+    _RANKINGS[key] = chosen
+    if len(_RANKINGS) > CACHE_SIZE:
+        _RANKINGS.popitem(last=False)
+    return chosen
