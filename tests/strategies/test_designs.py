@@ -225,3 +225,16 @@ def test_at_600_m_the_best_design_beats_todays_rule():
     assert best.budget_used > 590.0
     assert best.expected_ces > today.expected_ces + 0.1
     assert best.expected_ces > 0.7
+
+
+def test_design_scores_expected_and_realised_ces():
+    g = fs.FieldGrid(5, 6)
+    model = fs.mrf.m1(g)
+    truths = model.sample(6, seed=2)
+    expected, realised = D.design_scores(model, range(g.n_plots), truths)
+    assert np.allclose(expected, 1.0) and np.allclose(realised, 1.0)  # everything seen
+    plots = by_name(D.candidate_designs(g))["checkerboard"].plots
+    expected, realised = D.design_scores(model, plots, truths)
+    assert np.allclose(realised, D.design_ces(model, plots, truths))
+    assert np.all((expected > 0.5) & (expected <= 1.0))
+    assert abs(expected.mean() - realised.mean()) < 0.1
