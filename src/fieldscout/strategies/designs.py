@@ -112,7 +112,7 @@ TODAY_LATTICES: dict[str, tuple[int, int, bool]] = {
     "grid-6": (6, 6, False),
 }
 
-#: Above this many plots the catalogue is coarser (about 24 line counts and a few long steps
+#: Above this many plots the catalogue is coarser (about 20 line counts and a few long steps
 #: per orientation) and fewer fields are sampled: one BP run costs ~N, and a larger field
 #: averages its CES over more plots, so fewer fields give the same precision.
 COARSE_ABOVE_PLOTS = 2500
