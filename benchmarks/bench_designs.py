@@ -23,36 +23,31 @@ import time
 import numpy as np
 
 import fieldscout as fs
-from fieldscout.mission import run_mission
-from fieldscout.mission.costs import energy_cost_model, paper_cost_model
-from fieldscout.mission.loop import default_launch
+from fieldscout.costs import energy_cost_model, paper_cost_model
+from fieldscout.mission import default_launch, run_mission
+from fieldscout.strategies import StrategyBase
 from fieldscout.strategies import designs as D
 
 CASES = [(paper_cost_model(), b) for b in (600.0, 1000.0, 1500.0, 4500.0)] + \
         [(energy_cost_model(), b) for b in (20_000.0, 40_000.0, 60_000.0)]
 
 
-class FixedPlan:
+class FixedPlan(StrategyBase):
     """A strategy that flies one given list of plots (to check the mission flies the design)."""
 
     name = "fixed"
 
     def __init__(self, plots: list[int]):
         self.plots = list(plots)
-        self._done = False
 
-    @property
-    def replans(self) -> int:
-        return 0
+    def start(self, view: object) -> None:
+        self._done = False
 
     def next_plots(self, view: object) -> list[int]:
         if self._done:
             return []
         self._done = True
         return self.plots
-
-    def observed(self, view: object, plot: int, observed: int, expected: int) -> bool:
-        return False
 
 
 def ring_mask(grid: fs.FieldGrid, width: int = 2) -> np.ndarray:
@@ -73,7 +68,7 @@ def check_missions(model: fs.mrf.PairwiseMRF, truths: np.ndarray, launch: int, m
         same_path, worst = True, 0.0
         for truth in truths[:3]:
             flown = run_mission(truth, model, FixedPlan(list(best.plots)), cm, budget)
-            lattice = run_mission(truth, model, "lattice", cm, budget)
+            lattice = run_mission(truth, model, fs.strategies.Lattice(rule="densest-whole"), cm, budget)
             same_path &= flown.path == list(best.plots) and lattice.path == today
             offline = D.design_ces(model, best.plots, truth[None])[0]
             worst = max(worst, abs(flown.summary["ces"] - offline))

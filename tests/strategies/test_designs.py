@@ -6,34 +6,29 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import fieldscout as fs
+from fieldscout.costs import energy_cost_model, paper_cost_model
 from fieldscout.errors import InputError
-from fieldscout.mission import run_mission
-from fieldscout.mission.costs import energy_cost_model, paper_cost_model
-from fieldscout.mission.loop import default_launch
+from fieldscout.mission import default_launch, run_mission
+from fieldscout.strategies import StrategyBase
 from fieldscout.strategies import designs as D
 
 
-class FixedPlan:
+class FixedPlan(StrategyBase):
     """A strategy that flies one given list of plots."""
 
     name = "fixed"
 
     def __init__(self, plots):
         self.plots = list(plots)
-        self._done = False
 
-    @property
-    def replans(self):
-        return 0
+    def start(self, view):
+        self._done = False
 
     def next_plots(self, view):
         if self._done:
             return []
         self._done = True
         return self.plots
-
-    def observed(self, view, plot, observed, expected):
-        return False
 
 
 def by_name(designs):
@@ -176,9 +171,9 @@ def test_densest_whole_is_todays_lattice():
     launch = default_launch(*g.shape)
     for cm, budget in ((paper_cost_model(), 600.0), (paper_cost_model(), 4500.0), (energy_cost_model(), 20_000.0)):
         name, plots = D.densest_whole(model, cm, budget, launch, launch, 212)
-        strategy = fs.strategies.Lattice()
+        strategy = fs.strategies.Lattice(rule="densest-whole")
         result = run_mission(truth, model, strategy, cm, budget)
-        assert (name, plots) == (strategy.chosen, result.path)
+        assert (name, plots) == (strategy.design_, result.path)
 
 
 def test_best_design_is_deterministic_and_cached():

@@ -58,11 +58,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..costs import CostModel
 from ..errors import InputError
 from ..grid import FieldGrid
-
-# The one import of the cost model: it moves to ``fieldscout.costs`` soon.
-from ..mission.costs import CostModel
 from ..mrf.model import PairwiseMRF
 from ..planning import NavigationTask
 

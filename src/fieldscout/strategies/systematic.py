@@ -1,9 +1,11 @@
 """Systematic designs, what a farmer would fly instead of an adaptive method.
 
-``lattice``: a regular pattern of plots (checkerboard, every other row, a sparser square or
-staggered grid), the densest one whose serpentine flight fits the budget and the sampling
-limit, flown row by row. ``random``: uniformly random plots, as many as the budget allows,
-in the shortest route the planner finds.
+``lattice``: the best systematic design for the budget (:func:`~fieldscout.strategies.designs.best_design`:
+lines of plots along or across the rows, every k-th plot, staggered or not, of any spacing, fitted
+to the budget with the return reserve and the sampling limit, ranked by expected map quality under
+the prior), flown once. ``rule="densest-whole"`` is the earlier rule (the densest of ten regular
+lattices whose whole serpentine fits), kept for the paper's reproduction. ``random``: uniformly
+random plots, as many as the budget allows, in the shortest route the planner finds.
 """
 
 from __future__ import annotations
@@ -12,24 +14,15 @@ import numpy as np
 
 from ..errors import InputError
 from ..planning import plan as plan_route
+from ..validation import check_integer
 from .base import MissionView, StrategyBase
+from .designs import RULES, TODAY_LATTICES, best_design, candidate_designs, densest_whole, fit_to_budget
 
 __all__ = ["LATTICES", "Lattice", "RandomDesign", "lattice_plots"]
 
-#: Designs from dense to sparse: (row step, column step, staggered). Staggered shifts every
-#: other observed row by half a column step (checkerboard / quincunx).
-LATTICES: dict[str, tuple[int, int, bool]] = {
-    "checkerboard": (1, 2, True),
-    "rows": (2, 1, False),
-    "quincunx-2": (2, 2, True),
-    "grid-2": (2, 2, False),
-    "quincunx-3": (3, 3, True),
-    "grid-3": (3, 3, False),
-    "quincunx-4": (4, 4, True),
-    "grid-4": (4, 4, False),
-    "grid-5": (5, 5, False),
-    "grid-6": (6, 6, False),
-}
+#: The ten regular lattices of the earlier rule, dense to sparse: (row step, column step,
+#: staggered). Staggered shifts every other observed row by half a column step.
+LATTICES = TODAY_LATTICES
 
 
 def lattice_plots(rows: int, cols: int, design: str, start_row: int = 0) -> list[int]:
@@ -51,48 +44,61 @@ def lattice_plots(rows: int, cols: int, design: str, start_row: int = 0) -> list
 
 
 class Lattice(StrategyBase):
-    """Fly the densest regular design that fits (or the one named by ``design``)."""
+    """Fly the best systematic design for the budget, once, before any photo is seen.
+
+    Parameters
+    ----------
+    rule : {"best", "densest-whole"}
+        ``"best"``: rank every design of the catalogue fitted to the budget by its expected CES
+        under the prior (16 sampled fields); ``"densest-whole"``: the earlier rule.
+    design : str, optional
+        Fly this design of the catalogue (e.g. ``"checkerboard"``, ``"rows-9-step2-staggered"``),
+        fitted to the budget, instead of choosing.
+    samples : int
+        Fields sampled from the prior to rank the designs.
+    """
 
     name = "lattice"
 
-    def __init__(self, design: str = "auto"):
-        if design != "auto" and design not in LATTICES:
-            raise InputError(f"unknown lattice design {design!r}; choose from auto, {', '.join(LATTICES)}")
+    def __init__(self, rule: str = "best", design: str | None = None, samples: int = 16):
+        if rule not in RULES:
+            raise InputError(f"unknown lattice rule {rule!r}; choose from {', '.join(RULES)}")
+        if design == "auto":
+            design = None
+        self.rule = rule
         self.design = design
+        self.samples = check_integer(samples, "samples", minimum=1)
 
     def start(self, view: MissionView) -> None:
         self.design_: str | None = None
+        self.expected_ces_: float | None = None
         self.done_ = False
+        names = {d.name for d in candidate_designs(view.grid, view.model.mask)} if self.design else set()
+        if self.design is not None and self.design not in names:
+            raise InputError(f"unknown lattice design {self.design!r} on this field")
 
     def outcome(self) -> dict[str, object]:
-        return {"design": getattr(self, "design_", None)}
-
-    def _fits(self, view: MissionView, plots: list[int]) -> bool:
-        cm = view.cost_model
-        task = view.navigation_task(plots, coverage="self")
-        metres = task.route_length_m(plots)
-        return cm.budget_use(metres, len(plots)) <= view.remaining_budget + 1e-9
+        out: dict[str, object] = {"design": getattr(self, "design_", None), "rule": self.rule}
+        if getattr(self, "expected_ces_", None) is not None:
+            out["expected_ces"] = self.expected_ces_
+        return out
 
     def next_plots(self, view: MissionView) -> list[int]:
         if self.done_:
             return []
         self.done_ = True
-        rows, cols = view.grid.shape
-        start_row = view.grid.rowcol(view.position)[0]
-        names = list(LATTICES) if self.design == "auto" else [self.design]
-        inside = view.model.mask
-        for name in names:
-            plots = [p for p in lattice_plots(rows, cols, name, start_row) if inside[p]]
-            # a design a little over the sampling limit is flown to the limit (a checkerboard
-            # of an odd field has one plot more than half)
-            if len(plots) <= 1.1 * view.left_to_observe:
-                plots = plots[: view.left_to_observe]
-                if self._fits(view, plots):
-                    self.design_ = name
-                    return plots
-        # nothing fits whole: fly the sparsest design as far as the budget goes
-        self.design_ = names[-1]
-        return [p for p in lattice_plots(rows, cols, names[-1], start_row) if inside[p]][: view.left_to_observe]
+        args = (view.cost_model, view.remaining_budget, view.position, view.launch, view.left_to_observe)
+        if self.design is not None:
+            design = next(d for d in candidate_designs(view.grid, view.model.mask) if d.name == self.design)
+            self.design_ = design.name
+            return fit_to_budget(design, *args, view.grid)
+        if self.rule == "densest-whole":
+            self.design_, plots = densest_whole(view.model, *args)
+            return plots
+        chosen = best_design(view.model, *args, samples=self.samples)
+        self.design_ = chosen.name
+        self.expected_ces_ = round(float(chosen.expected_ces), 6)
+        return list(chosen.plots)
 
 
 class RandomDesign(StrategyBase):
