@@ -9,6 +9,7 @@ from ..errors import InputError
 from .base import GainTracker, MissionView, Strategy, StrategyBase
 from .greedy import Greedy, GreedyConstrained
 from .replanning import Replanning
+from .survey import Survey
 from .systematic import LATTICES, Lattice, RandomDesign, lattice_plots
 
 __all__ = [
@@ -24,11 +25,13 @@ __all__ = [
     "Replanning",
     "Strategy",
     "StrategyBase",
+    "Survey",
     "lattice_plots",
     "make_strategy",
 ]
 
 STRATEGIES: dict[str, type[Strategy]] = {
+    "survey": Survey,
     "replanning": Replanning,
     "greedy": Greedy,
     "greedy-constrained": GreedyConstrained,

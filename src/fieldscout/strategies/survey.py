@@ -1,0 +1,204 @@
+"""``survey``: plan the whole remaining budget against the model, and re-plan as photos come in.
+
+Before take-off the strategy weighs a small portfolio of plans for the whole budget, each built
+against the prior and scored by its expected map quality on fields sampled from the prior (the
+rule that picks the best systematic design, :func:`~fieldscout.strategies.designs.best_design`):
+
+* the best systematic design for the budget itself;
+* a systematic design for a share of the budget (and of the photos), completed by photos chosen
+  for the rest of the budget by a coverage objective (:mod:`~fieldscout.strategies.coverage`):
+  the design spreads the photos evenly, the completion puts the rest where they tell most;
+* photos chosen by the coverage objective alone.
+
+The plan with the highest expected quality is flown. Its design part is kept all flight long; the
+chosen part is re-planned from the current beliefs every ``replan_every`` photos (and when the
+photos depart from what was expected by more than ``surprise`` classes on average), with the
+budget and photos then left: that is where the photos seen so far pay, by placing the rest where
+the map is still uncertain. When the mission learns the field, the re-plans use the re-estimated
+prior. Because the best systematic design is one of the candidates, the plan flown is expected to
+map at least as well as that design (up to the noise of the ranking fields).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..quality import influence_extent
+from ..validation import check_integer, check_number
+from .base import MissionView, StrategyBase
+from .coverage import OBJECTIVES, CoverageValues, RoutePlan, plan_coverage, route_budget
+from .designs import _model_key, _sampled_fields, best_design, design_scores
+
+__all__ = ["Survey", "SurveyChoice"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SurveyChoice:
+    """The plan picked before take-off: its design share, design, objective and expected CES."""
+
+    share: float
+    design: str | None
+    objective: str | None
+    committed: tuple[int, ...]
+    plots: tuple[int, ...]
+    expected_ces: float
+    candidates: tuple[tuple[float, str | None, str | None, float], ...]
+
+
+_CHOICES: OrderedDict[tuple, SurveyChoice] = OrderedDict()
+_CHOICE_CACHE_SIZE = 128
+
+
+class Survey(StrategyBase):
+    """Plan the whole remaining budget against the model; re-plan the chosen photos in flight.
+
+    Parameters
+    ----------
+    shares : sequence of float
+        Budget shares given to a systematic design in the portfolio (1.0 = the design alone,
+        0.0 = the coverage objective alone).
+    objectives : sequence of {"coverage", "sectors"}
+        Coverage objectives tried for the chosen photos.
+    replan_every : int
+        Re-plan the chosen photos after this many photos.
+    surprise : float
+        Also re-plan when the mean |seen - expected| class difference since the last plan
+        exceeds this (after at least two photos).
+    samples : int
+        Fields sampled from the prior to score the portfolio.
+    """
+
+    name = "survey"
+
+    def __init__(self, shares: tuple[float, ...] = (1.0, 0.7, 0.5, 0.0), objectives: tuple[str, ...] = OBJECTIVES,
+                 replan_every: int = 8, surprise: float = 1.0, samples: int = 16):
+        self.shares = tuple(check_number(s, "share", minimum=0.0, maximum=1.0) for s in shares)
+        if not self.shares:
+            raise InputError("survey needs at least one design share")
+        for o in objectives:
+            if o not in OBJECTIVES:
+                raise InputError(f"unknown coverage objective {o!r}; choose from {', '.join(OBJECTIVES)}")
+        self.objectives = tuple(objectives)
+        if not self.objectives and any(s < 1.0 for s in self.shares):
+            raise InputError("a design share below 1 needs a coverage objective")
+        self.replan_every = check_integer(replan_every, "replan_every", minimum=1)
+        self.surprise = check_number(surprise, "surprise", minimum=0.0)
+        self.samples = check_integer(samples, "samples", minimum=1)
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self, view: MissionView) -> None:
+        self.choice_: SurveyChoice | None = None
+        self.committed_: list[int] = []
+        self.episodes_ = 0
+        self.since_plan_ = 0
+        self.deviation_ = 0.0
+
+    @property
+    def replans(self) -> int:
+        return max(getattr(self, "episodes_", 0) - 1, 0)
+
+    def outcome(self) -> dict[str, Any]:
+        c = getattr(self, "choice_", None)
+        if c is None:
+            return {}
+        return {"design_share": c.share, "design": c.design, "objective": c.objective,
+                "expected_ces": round(c.expected_ces, 6)}
+
+    # ------------------------------------------------------------------ decisions
+    def next_plots(self, view: MissionView) -> list[int]:
+        if view.left_to_observe <= 0:
+            return []
+        if self.choice_ is None:
+            self.choice_ = choose_survey(view, self.shares, self.objectives, self.samples)
+            self.committed_ = list(self.choice_.committed)
+            plan = list(self.choice_.plots)
+        else:
+            plan = self._replan(view)
+        self.since_plan_ = 0
+        self.deviation_ = 0.0
+        if plan:
+            self.episodes_ += 1
+        return plan
+
+    def _replan(self, view: MissionView) -> list[int]:
+        observed = view.observed_mask()
+        committed = [p for p in self.committed_ if not observed[p]]
+        assert self.choice_ is not None
+        if self.choice_.objective is None:  # the design alone: nothing to re-plan
+            return committed
+        post = view.posterior
+        values = CoverageValues.from_posterior(post, influence_extent(view.model))
+        plan = plan_coverage(values, view.grid, view.cost_model, budget=view.remaining_budget, start=view.position,
+                             launch=view.launch, slots=view.left_to_observe,
+                             objective=self.choice_.objective, committed=committed)  # type: ignore[arg-type]
+        return list(plan.plots)
+
+    def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
+        assert self.choice_ is not None
+        if self.choice_.objective is None:
+            return False
+        self.since_plan_ += 1
+        self.deviation_ += abs(int(observed) - int(expected))
+        if self.since_plan_ >= self.replan_every:
+            return True
+        return self.since_plan_ >= 2 and self.deviation_ / self.since_plan_ > self.surprise
+
+
+def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tuple[str, ...],
+                  samples: int) -> SurveyChoice:
+    """The portfolio choice before take-off (cached per model, budget, start and limits)."""
+    model, cm = view.model, view.cost_model
+    key = (_model_key(model), cm, round(float(view.remaining_budget), 9), view.position, view.launch,
+           view.left_to_observe, shares, objectives, samples,
+           hashlib.sha256(np.packbits(view.observed_mask()).tobytes()).hexdigest())
+    if key in _CHOICES:
+        _CHOICES.move_to_end(key)
+        return _CHOICES[key]
+    grid = view.grid
+    budget, start, launch, slots = view.remaining_budget, view.position, view.launch, view.left_to_observe
+    fields = _sampled_fields(model, _model_key(model), samples, 0)
+    values: CoverageValues | None = None
+    options: list[tuple[float, str | None, str | None, tuple[int, ...], tuple[int, ...]]] = []
+    for share in sorted(set(shares), reverse=True):
+        design_name: str | None = None
+        committed: tuple[int, ...] = ()
+        if share > 0:
+            part_slots = slots if share >= 1.0 or cm.budget_per_observation > 0 else max(1, int(slots * share))
+            chosen = best_design(model, cm, budget * share, start, launch, part_slots, samples=samples)
+            design_name, committed = chosen.name, tuple(chosen.plots)
+            if share >= 1.0:
+                options.append((1.0, design_name, None, committed, committed))
+                continue
+        if values is None:
+            values = CoverageValues.from_posterior(view.posterior, influence_extent(model))
+        for objective in objectives:
+            plan: RoutePlan = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch, slots=slots,
+                                            objective=objective, committed=committed)  # type: ignore[arg-type]
+            # the committed photos are flown in the plan's order; keep those the plan kept
+            kept = tuple(p for p in plan.plots if p in set(committed))
+            options.append((share, design_name, objective, kept, plan.plots))
+    scored = []
+    for share, design_name, objective, committed, plots in options:
+        assert route_budget(grid, cm, start, plots, launch) <= budget + 1e-6
+        expected, _ = design_scores(model, plots, fields, on_nonconvergence="ignore")
+        scored.append((float(expected.mean()), share, design_name, objective, committed, plots))
+    # best expected quality; ties to the larger design share (the simpler plan)
+    scored.sort(key=lambda s: (-round(s[0], 9), -s[1]))
+    top = scored[0]
+    choice = SurveyChoice(top[1], top[2], top[3], top[4], top[5], top[0],
+                          tuple((s[1], s[2], s[3], round(s[0], 6)) for s in scored))
+    log.info("survey: %s (share %.1f, %s), expected CES %.4f; portfolio %s", choice.design, choice.share,
+             choice.objective, choice.expected_ces, choice.candidates)
+    _CHOICES[key] = choice
+    if len(_CHOICES) > _CHOICE_CACHE_SIZE:
+        _CHOICES.popitem(last=False)
+    return choice

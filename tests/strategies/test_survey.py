@@ -1,0 +1,136 @@
+"""The survey strategy and its coverage objective: budgets kept, plans sound, missions reproducible."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import fieldscout as fs
+from fieldscout.costs import energy_cost_model, paper_cost_model
+from fieldscout.mission import read_journal, run_mission
+from fieldscout.mrf.clamped import photo_value_windows
+from fieldscout.quality import influence_extent
+from fieldscout.strategies.coverage import CoverageValues, plan_coverage, route_budget
+
+
+@pytest.fixture(scope="module")
+def field():
+    model = fs.mrf.m1(fs.FieldGrid(9, 12))
+    return model, model.sample(1, seed=8)[0]
+
+
+def test_photo_values_match_full_grid_inference(field):
+    model, truth = field
+    obs = {5: int(truth.ravel()[5]), 60: int(truth.ravel()[60])}
+    post = model.posterior(obs)
+    cand = np.array([0, 30, 61, 107])
+    pv = photo_value_windows(post, cand, (4, 4), bp_margin=2)
+    g = model.grid
+    dr, dc = pv.offsets()
+    for t, i in enumerate(cand):
+        p = post.marginals[i]
+        full = sum(p[y] * post.observe({int(i): y}).max_marginals() for y in range(4) if p[y] > 0)
+        r, c = divmod(int(i), g.cols)
+        on = (r + dr >= 0) & (r + dr < g.rows) & (c + dc >= 0) & (c + dc < g.cols)
+        j = ((r + dr) * g.cols + (c + dc))[on]
+        assert np.max(np.abs(pv.expected[t][on] - full[j])) < 3e-3
+        assert pv.expected[t][4, 4] == pytest.approx(1.0)  # the photographed plot is then known
+        assert np.all(np.isnan(pv.expected[t][~on]))
+        np.testing.assert_allclose(pv.now[t][on], post.max_marginals()[j], atol=1e-9)
+
+
+def test_a_noisy_camera_tells_less(field):
+    model, _ = field
+    post = model.posterior()
+    conf = fs.mission.symmetric_confusion(4, 0.3)
+    exact = photo_value_windows(post, [50], (3, 3))
+    noisy = photo_value_windows(post, [50], (3, 3), outcome_likelihoods=conf.T)
+    assert noisy.expected[0][3, 3] < exact.expected[0][3, 3] == pytest.approx(1.0)
+    assert np.nansum(noisy.expected) < np.nansum(exact.expected)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(rows=st.integers(3, 8), cols=st.integers(3, 9), energy=st.booleans(), budget_frac=st.floats(0.0, 1.0),
+       start_seed=st.integers(0, 10_000), slots=st.integers(0, 30), objective=st.sampled_from(["coverage", "sectors"]),
+       n_committed=st.integers(0, 5))
+def test_coverage_plans_fit_the_budget_and_the_photo_limit(rows, cols, energy, budget_frac, start_seed, slots,
+                                                           objective, n_committed):
+    grid = fs.FieldGrid(rows, cols)
+    model = fs.mrf.m1(grid)
+    rng = np.random.default_rng(start_seed)
+    start, launch = (int(x) for x in rng.integers(0, grid.n_plots, 2))
+    cm = energy_cost_model() if energy else paper_cost_model()
+    scale = 20_000.0 if energy else 150.0
+    budget = budget_frac * scale + route_budget(grid, cm, start, [], launch)
+    values = CoverageValues.from_posterior(model.posterior(), (2, 2))
+    committed = [int(p) for p in rng.permutation(grid.n_plots)[:n_committed]]
+    plan = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch, slots=slots,
+                         objective=objective, committed=committed)
+    assert len(plan.plots) <= slots and len(set(plan.plots)) == len(plan.plots)
+    assert plan.budget_used == pytest.approx(route_budget(grid, cm, start, plan.plots, launch))
+    assert plan.budget_used <= budget + 1e-6
+    again = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch, slots=slots,
+                          objective=objective, committed=committed)
+    assert again == plan
+
+
+def test_the_plan_uses_the_budget(field):
+    model, _ = field
+    g = model.grid
+    cm = energy_cost_model()
+    values = CoverageValues.from_posterior(model.posterior(), influence_extent(model))
+    plan = plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50)
+    # no further photo would fit: the cheapest addition costs at least one photo and a hop
+    assert 15_000.0 - plan.budget_used < cm.budget_per_observation + 2 * cm.budget_per_m * g.plot_size_m * 2
+    assert len(plan.plots) > 5
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(energy=st.booleans(), budget_frac=st.floats(0.05, 1.0), seed=st.integers(0, 1000),
+       noise=st.sampled_from([0.0, 0.2]))
+def test_survey_missions_never_exceed_budget_or_reserve(energy, budget_frac, seed, noise):
+    grid = fs.FieldGrid(7, 9)
+    model = fs.mrf.m2(grid)
+    truth = model.sample(1, seed=seed)[0]
+    cm = energy_cost_model() if energy else paper_cost_model()
+    budget = budget_frac * (25_000.0 if energy else 200.0)
+    sensor = fs.mission.NoisySensor.symmetric(truth, 4, noise, seed=seed) if noise else None
+    res = run_mission(truth, model, "survey", cm, budget, seed=seed, sensor=sensor)
+    launch = res.launch
+    spent = cm.budget_use(res.summary["distance_m"], res.summary["observations"])
+    assert spent <= budget + 1e-6
+    for row in res.trace:
+        back = cm.budget_per_m * grid.distance_m(row["plot"], launch, cm.metric) if cm.return_to_launch else 0.0
+        assert row["budget_left"] >= back - 1e-6
+    assert res.summary["observations"] <= int(0.5 * grid.n_plots)
+
+
+def test_survey_is_reproducible_and_resumes_identically(field, tmp_path):
+    model, truth = field
+    first = run_mission(truth, model, "survey", "energy", 25_000.0, journal=tmp_path / "j.jsonl")
+    again = run_mission(truth, model, "survey", "energy", 25_000.0)
+    assert first.path == again.path and first.summary["replans"] == again.summary["replans"] >= 1
+    contents = read_journal(tmp_path / "j.jsonl")
+    cut = len(contents.observations) // 2
+    part = type(contents)(contents.header, contents.observations[:cut], [p for p in contents.plans if p["step"] < cut])
+    resumed = run_mission(truth, model, "survey", "energy", 25_000.0, replay=part)
+    assert resumed.path == first.path and resumed.summary["energy_j"] == first.summary["energy_j"]
+
+
+def test_survey_reports_its_choice(field):
+    model, truth = field
+    res = run_mission(truth, model, "survey", "paper", 150.0)
+    decided = res.summary["decided"]
+    assert set(decided) == {"design_share", "design", "objective", "expected_ces"}
+    assert 0.0 <= decided["design_share"] <= 1.0 and 0 < decided["expected_ces"] <= 1
+
+
+def test_bad_survey_settings():
+    from fieldscout.strategies import Survey
+
+    with pytest.raises(fs.InputError, match="objective"):
+        Survey(objectives=("magic",))
+    with pytest.raises(fs.InputError, match="replan_every"):
+        Survey(replan_every=0)
+    with pytest.raises(fs.InputError, match="share"):
+        Survey(shares=(1.5,))
