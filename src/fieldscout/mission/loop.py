@@ -14,6 +14,7 @@ import time
 from types import TracebackType
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..costs import CostModel, affordable
 from ..strategies import MissionView, Strategy
@@ -21,7 +22,7 @@ from .knowledge import MapKnowledge
 from .observers import ObservationEvent, Observers, PlanEvent
 from .vehicle import PlanFollower, Sensor, Vehicle
 
-__all__ = ["STOP_BUDGET", "STOP_LIMIT", "STOP_NOTHING_LEFT", "MissionState", "fly"]
+__all__ = ["STOP_BUDGET", "STOP_LIMIT", "STOP_NOTHING_LEFT", "MissionState", "camera_matrix", "fly"]
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +67,7 @@ class MissionState:
         self.rng = rng
         self.grid = knowledge.model.grid
         self.path: list[int] = []
+        self.camera = camera_matrix(sensor, knowledge.n_classes)
 
     @property
     def at_limit(self) -> bool:
@@ -75,7 +77,7 @@ class MissionState:
         k = self.knowledge
         return MissionView(self.grid, k.model, k.posterior, self.vehicle.position, self.vehicle.launch,
                            self.vehicle.remaining_budget, self.cost_model, self.max_observations, self.rng,
-                           tuple(self.path))
+                           tuple(self.path), self.camera)
 
     def can_observe(self, plot: int) -> bool:
         """Inside the field, not yet seen, and the leg, the photo and the way home still fit."""
@@ -108,6 +110,15 @@ class MissionState:
         v = self.vehicle
         return ObservationEvent(len(self.path) - 1, plot, seen, expected, v.distance_m, v.energy_j,
                                 v.remaining_budget, replans, compute_s, self.knowledge.posterior, plan_index)
+
+
+def camera_matrix(sensor: Sensor, n_classes: int) -> NDArray[np.float64] | None:
+    """``P(report y | true k)`` as rows y, from the sensor's likelihoods; ``None`` if exact."""
+    rows = [sensor.likelihood(y) for y in range(n_classes)]
+    if all(r is None for r in rows):
+        return None
+    return np.stack([np.eye(n_classes)[y] if r is None else np.asarray(r, dtype=np.float64)
+                     for y, r in enumerate(rows)])
 
 
 def fly(strategy: Strategy, state: MissionState, observers: Observers, clock: DecisionClock) -> str:

@@ -46,6 +46,8 @@ class MissionView:
         The mission's generator, for randomised strategies (the same object all mission long).
     observations : tuple of int
         Plots observed so far, in order.
+    camera : ndarray (K, K) or None
+        ``camera[y, k] = P(the camera reports y | true class k)``; ``None`` for an exact camera.
     """
 
     grid: FieldGrid
@@ -58,6 +60,7 @@ class MissionView:
     max_observations: int
     rng: np.random.Generator
     observations: tuple[int, ...] = ()
+    camera: NDArray[np.float64] | None = None
 
     @property
     def n_observed(self) -> int:

@@ -69,7 +69,11 @@ class Survey(StrategyBase):
     objectives : sequence of {"coverage", "sectors"}
         Coverage objectives tried for the chosen photos.
     replan_every : int
-        Re-plan the chosen photos after this many photos.
+        Re-plan the chosen photos after this many photos (at least; see ``max_replans``).
+    max_replans : int
+        At most about this many re-plans in a mission: with many photos planned (a dense survey
+        under the paper's cost model) the re-plans are spaced further apart, so that the whole
+        mission's deciding stays within a second of CPU on the paper's field.
     surprise : float
         Also re-plan when the mean |seen - expected| class difference since the last plan
         exceeds this (after at least two photos).
@@ -80,7 +84,7 @@ class Survey(StrategyBase):
     name = "survey"
 
     def __init__(self, shares: tuple[float, ...] = (1.0, 0.7, 0.5, 0.0), objectives: tuple[str, ...] = OBJECTIVES,
-                 replan_every: int = 8, surprise: float = 1.0, samples: int = 16):
+                 replan_every: int = 8, max_replans: int = 12, surprise: float = 1.0, samples: int = 16):
         self.shares = tuple(check_number(s, "share", minimum=0.0, maximum=1.0) for s in shares)
         if not self.shares:
             raise InputError("survey needs at least one design share")
@@ -91,6 +95,7 @@ class Survey(StrategyBase):
         if not self.objectives and any(s < 1.0 for s in self.shares):
             raise InputError("a design share below 1 needs a coverage objective")
         self.replan_every = check_integer(replan_every, "replan_every", minimum=1)
+        self.max_replans = check_integer(max_replans, "max_replans", minimum=1)
         self.surprise = check_number(surprise, "surprise", minimum=0.0)
         self.samples = check_integer(samples, "samples", minimum=1)
 
@@ -101,6 +106,7 @@ class Survey(StrategyBase):
         self.episodes_ = 0
         self.since_plan_ = 0
         self.deviation_ = 0.0
+        self.cadence_ = self.replan_every
 
     @property
     def replans(self) -> int:
@@ -121,6 +127,7 @@ class Survey(StrategyBase):
             self.choice_ = choose_survey(view, self.shares, self.objectives, self.samples)
             self.committed_ = list(self.choice_.committed)
             plan = list(self.choice_.plots)
+            self.cadence_ = max(self.replan_every, -(-len(plan) // self.max_replans))
         else:
             plan = self._replan(view)
         self.since_plan_ = 0
@@ -136,7 +143,7 @@ class Survey(StrategyBase):
         if self.choice_.objective is None:  # the design alone: nothing to re-plan
             return committed
         post = view.posterior
-        values = CoverageValues.from_posterior(post, influence_extent(view.model))
+        values = CoverageValues.from_posterior(post, influence_extent(view.model), outcome_likelihoods=view.camera)
         plan = plan_coverage(values, view.grid, view.cost_model, budget=view.remaining_budget, start=view.position,
                              launch=view.launch, slots=view.left_to_observe,
                              objective=self.choice_.objective, committed=committed)  # type: ignore[arg-type]
@@ -148,7 +155,7 @@ class Survey(StrategyBase):
             return False
         self.since_plan_ += 1
         self.deviation_ += abs(int(observed) - int(expected))
-        if self.since_plan_ >= self.replan_every:
+        if self.since_plan_ >= self.cadence_:
             return True
         return self.since_plan_ >= 2 and self.deviation_ / self.since_plan_ > self.surprise
 
@@ -157,8 +164,9 @@ def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tupl
                   samples: int) -> SurveyChoice:
     """The portfolio choice before take-off (cached per model, budget, start and limits)."""
     model, cm = view.model, view.cost_model
+    camera = None if view.camera is None else view.camera.tobytes()
     key = (_model_key(model), cm, round(float(view.remaining_budget), 9), view.position, view.launch,
-           view.left_to_observe, shares, objectives, samples,
+           view.left_to_observe, shares, objectives, samples, camera,
            hashlib.sha256(np.packbits(view.observed_mask()).tobytes()).hexdigest())
     if key in _CHOICES:
         _CHOICES.move_to_end(key)
@@ -179,7 +187,8 @@ def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tupl
                 options.append((1.0, design_name, None, committed, committed))
                 continue
         if values is None:
-            values = CoverageValues.from_posterior(view.posterior, influence_extent(model))
+            values = CoverageValues.from_posterior(view.posterior, influence_extent(model),
+                                                   outcome_likelihoods=view.camera)
         for objective in objectives:
             plan: RoutePlan = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch, slots=slots,
                                             objective=objective, committed=committed)  # type: ignore[arg-type]
