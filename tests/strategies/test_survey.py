@@ -134,3 +134,17 @@ def test_bad_survey_settings():
         Survey(replan_every=0)
     with pytest.raises(fs.InputError, match="share"):
         Survey(shares=(1.5,))
+
+
+def test_updated_coverage_values_match_a_fresh_computation(field):
+    model, truth = field
+    before = model.posterior({3: int(truth.ravel()[3])})
+    half = influence_extent(model)
+    values = CoverageValues.from_posterior(before, half)
+    after = before.observe({70: int(truth.ravel()[70]), 100: int(truth.ravel()[100])})
+    upd = values.updated(before, after, half)
+    fresh = CoverageValues.from_posterior(after, half)
+    np.testing.assert_array_equal(upd.candidates, fresh.candidates)
+    np.testing.assert_array_equal(upd.plots, fresh.plots)
+    assert np.max(np.abs(upd.value - fresh.value)) < 0.01
+    assert 70 not in upd.candidates.tolist() and 100 not in upd.candidates.tolist()

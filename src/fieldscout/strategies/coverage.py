@@ -112,6 +112,45 @@ class CoverageValues:
                    np.ascontiguousarray(np.broadcast_to(side, plots.shape)), now)
 
 
+    def updated(self, before: Posterior, after: Posterior, half: tuple[int, int], *,
+                outcome_likelihoods: ArrayLike | None = None, change_tol: float = 0.005,
+                tol: float = 1e-3) -> CoverageValues:
+        """These values after new evidence: candidates whose window saw a max-marginal move by
+        more than ``change_tol`` are recomputed, the others kept; observed plots leave."""
+        grid = after.grid
+        inside = after.model.mask
+        moved = np.abs(after.max_marginals() - before.max_marginals()) > change_tol
+        moved |= after.observed_mask & ~before.observed_mask
+        near = _box_dilate(moved.reshape(grid.shape), half[0] + 1, half[1] + 1).ravel()
+        keep_rows = ~near[self.candidates] & ~after.observed_mask[self.candidates]
+        fresh_plots = np.flatnonzero(near & inside & ~after.observed_mask)
+        fresh = CoverageValues.from_posterior(after, half, fresh_plots, outcome_likelihoods=outcome_likelihoods,
+                                              tol=tol)
+        order = np.argsort(np.concatenate([self.candidates[keep_rows], fresh.candidates]), kind="stable")
+
+        def merge(a: NDArray, b: NDArray) -> NDArray:
+            return np.concatenate([a[keep_rows], b])[order]
+
+        now = after.max_marginals().copy()
+        now[~inside | after.observed_mask] = 1.0
+        return CoverageValues(merge(self.candidates, fresh.candidates), merge(self.plots, fresh.plots),
+                              merge(self.value, fresh.value), merge(self.valid, fresh.valid),
+                              merge(self.side, fresh.side), now)
+
+
+def _box_dilate(mask: NDArray[np.bool_], hr: int, hc: int) -> NDArray[np.bool_]:
+    """Cells within ``hr`` rows and ``hc`` columns of a True cell (a box filter by summed areas)."""
+    rows, cols = mask.shape
+    s = np.zeros((rows + 1, cols + 1), dtype=np.int64)
+    s[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0), axis=1)
+    r = np.arange(rows)
+    c = np.arange(cols)
+    r0, r1 = np.clip(r - hr, 0, rows), np.clip(r + hr + 1, 0, rows)
+    c0, c1 = np.clip(c - hc, 0, cols), np.clip(c + hc + 1, 0, cols)
+    total = s[r1][:, c1] - s[r0][:, c1] - s[r1][:, c0] + s[r0][:, c0]
+    return total > 0
+
+
 @dataclass(frozen=True)
 class RoutePlan:
     """Photos in flight order, and what the route (with the way home, if kept) takes from the budget."""

@@ -107,6 +107,7 @@ class Survey(StrategyBase):
         self.since_plan_ = 0
         self.deviation_ = 0.0
         self.cadence_ = self.replan_every
+        self.values_: tuple | None = None
 
     @property
     def replans(self) -> int:
@@ -143,7 +144,13 @@ class Survey(StrategyBase):
         if self.choice_.objective is None:  # the design alone: nothing to re-plan
             return committed
         post = view.posterior
-        values = CoverageValues.from_posterior(post, influence_extent(view.model), outcome_likelihoods=view.camera)
+        half = influence_extent(view.model)
+        prev = getattr(self, "values_", None)
+        if prev is not None and prev[0].model is view.model:
+            values = prev[1].updated(prev[0], post, half, outcome_likelihoods=view.camera)
+        else:  # the first re-plan, or the prior was re-estimated: everything moved
+            values = CoverageValues.from_posterior(post, half, outcome_likelihoods=view.camera)
+        self.values_ = (post, values)
         plan = plan_coverage(values, view.grid, view.cost_model, budget=view.remaining_budget, start=view.position,
                              launch=view.launch, slots=view.left_to_observe,
                              objective=self.choice_.objective, committed=committed)  # type: ignore[arg-type]
