@@ -21,7 +21,7 @@ from ..grid import FieldGrid
 from . import _kernels
 from .model import PairwiseMRF
 
-__all__ = ["BPOptions", "Posterior", "infer", "normalise_observations"]
+__all__ = ["BPOptions", "Posterior", "infer", "normalise_observations", "pair_beliefs", "pairwise_beliefs"]
 
 log = logging.getLogger(__name__)
 
@@ -346,3 +346,53 @@ def _run_local(prev: Posterior, obs, soft, opts, changed, half) -> Posterior:
         total += n
         converged &= ok
     return _finish(model, obs, soft, opts, phi, msgs, total, res, converged, damping)
+
+
+def pair_beliefs(
+    phi: NDArray[np.float64], msgs: NDArray[np.float64], psi_along: NDArray[np.float64],
+    psi_across: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Pairwise beliefs of every grid edge from BP messages.
+
+    ``b_ij(xi, xj) ∝ cavity_i(xi) psi(xi, xj) cavity_j(xj)``, where the cavity of a plot is its
+    evidence times the messages it receives from all neighbours but the other end of the edge.
+
+    Parameters
+    ----------
+    phi : ndarray, shape (rows, cols, K)
+        Evidence (``Posterior.evidence`` reshaped); zero rows for plots outside the field.
+    msgs : ndarray, shape (4, rows, cols, K)
+        Messages as in :class:`Posterior`.
+    psi_along, psi_across : ndarray, shape (K, K)
+        Pair potentials (any positive scale).
+
+    Returns
+    -------
+    along : ndarray, shape (rows, cols - 1, K, K)
+        ``along[r, c, x, y]``: belief that plot (r, c) is x and plot (r, c + 1) is y.
+    across : ndarray, shape (rows - 1, cols, K, K)
+        ``across[r, c, x, y]``: belief that (r, c) is x and (r + 1, c) is y. Edges with an end
+        outside the field (zero evidence) get all-zero beliefs.
+    """
+    m_left, m_right, m_up, m_down = msgs
+    vertical = phi * m_up * m_down  # cavity parts shared by both along-row ends
+    left_end = (vertical * m_left)[:, :-1]  # all but the message from the right partner
+    right_end = (vertical * m_right)[:, 1:]
+    horizontal = phi * m_left * m_right
+    up_end = (horizontal * m_up)[:-1]
+    down_end = (horizontal * m_down)[1:]
+
+    def joint(a: NDArray, psi: NDArray, b: NDArray) -> NDArray:
+        j = a[..., :, None] * psi * b[..., None, :]
+        s = j.sum(axis=(-2, -1), keepdims=True)
+        return np.divide(j, s, out=np.zeros_like(j), where=s > 0)
+
+    return joint(left_end, psi_along, right_end), joint(up_end, psi_across, down_end)
+
+
+def pairwise_beliefs(post: Posterior) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Pairwise beliefs ``(along, across)`` of a converged :class:`Posterior`; see
+    :func:`pair_beliefs` for the shapes."""
+    shape = (*post.grid.shape, post.model.n_classes)
+    return pair_beliefs(post.evidence.reshape(shape), post.messages, post.model.psi_along,
+                        post.model.psi_across)

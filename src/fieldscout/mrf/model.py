@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,7 +19,11 @@ from ..grid import FieldGrid
 if TYPE_CHECKING:
     from .belief_propagation import Posterior
 
-__all__ = ["PairwiseMRF", "from_potentials", "m1", "m2"]
+__all__ = ["PAIR_FORMS", "PairForm", "PairwiseMRF", "from_potentials", "m1", "m2", "pair_feature", "parametric"]
+
+#: The pair forms of the parametric family (see :func:`pair_feature`).
+PairForm = Literal["linear", "potts"]
+PAIR_FORMS: tuple[str, ...] = ("linear", "potts")
 
 
 def _readonly(a: NDArray) -> NDArray:
@@ -251,3 +255,53 @@ def from_potentials(
     across = along if log_across is None else np.asarray(log_across, dtype=np.float64)
     unary = np.zeros(k) if log_unary is None else np.asarray(log_unary, dtype=np.float64)
     return PairwiseMRF(grid, k, along, across, unary, name, {}, mask)
+
+
+def pair_feature(n_classes: int, pair_form: PairForm = "linear") -> NDArray[np.float64]:
+    """The pair feature ``F[xi, xj]`` of the parametric family, shape (K, K).
+
+    ``"linear"`` is the paper's ``1 - |xi - xj| / K`` (Eq. 1, M1/M2); ``"potts"`` is
+    ``[xi == xj]``. A pair log-potential of the family is ``beta * F``.
+
+    Examples
+    --------
+    >>> pair_feature(3, "potts").tolist()
+    [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    """
+    if isinstance(n_classes, bool) or not isinstance(n_classes, int | np.integer) or n_classes < 2:
+        raise InputError(f"n_classes must be an integer >= 2, got {n_classes!r}")
+    if pair_form == "linear":
+        return _distance_potential(int(n_classes), 1.0)
+    if pair_form == "potts":
+        return np.eye(int(n_classes))
+    raise InputError(f"pair_form must be one of {', '.join(PAIR_FORMS)}, got {pair_form!r}")
+
+
+def parametric(
+    grid: FieldGrid,
+    log_unary: ArrayLike,
+    beta_t: float,
+    beta_o: float,
+    pair_form: PairForm = "linear",
+    mask: ArrayLike | None = None,
+    name: str | None = None,
+) -> PairwiseMRF:
+    """A model of the parametric family: class log-potentials and two couplings.
+
+    ``log P(x) = sum_i log_unary[x_i] + beta_t * sum_(along) F(xi, xj) + beta_o * sum_(across) F(xi, xj)``
+    with ``F = pair_feature(K, pair_form)``. ``m2(grid, K, bt, bo)`` is
+    ``parametric(grid, zeros(K), bt, bo)`` up to its name. The model's ``params`` carry the
+    parameters (``beta_t``, ``beta_o``, ``u1``..``u{K-1}``, the class log-potentials relative to
+    class 0); its name is ``"learned"`` (linear) or ``"learned-potts"`` unless ``name`` is given.
+    """
+    u = np.asarray(log_unary, dtype=np.float64)
+    if u.ndim != 1 or u.size < 2 or not np.all(np.isfinite(u)):
+        raise InputError(f"log_unary must be K >= 2 finite numbers, got {log_unary!r}")
+    beta_t = _check_beta("beta_t", beta_t)
+    beta_o = _check_beta("beta_o", beta_o)
+    feature = pair_feature(u.size, pair_form)
+    params = {"beta_t": beta_t, "beta_o": beta_o}
+    params.update({f"u{k}": float(u[k] - u[0]) for k in range(1, u.size)})
+    if name is None:
+        name = "learned" if pair_form == "linear" else f"learned-{pair_form}"
+    return PairwiseMRF(grid, int(u.size), beta_t * feature, beta_o * feature, u, name, params, mask)

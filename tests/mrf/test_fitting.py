@@ -1,0 +1,278 @@
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+import fieldscout as fs
+from fieldscout.errors import InputError
+from fieldscout.mrf import (
+    MRFParameters,
+    ParameterPrior,
+    bethe_log_evidence,
+    fit,
+    fit_full_map,
+    fit_parameters,
+    pairwise_beliefs,
+    parametric,
+    predictive_log_evidence,
+)
+
+
+def brute_force_log_evidence(model, observed=None, likelihoods=None):
+    """Exact ``log P(photos)`` by enumerating every field (tiny grids only)."""
+    k, n = model.n_classes, model.grid.n_plots
+    xs = np.array(list(itertools.product(range(k), repeat=n)), dtype=np.int64)
+    s = model.log_score(xs.reshape(-1, *model.grid.shape))
+    log_z = np.logaddexp.reduce(s)
+    for p, c in (observed or {}).items():
+        s = np.where(xs[:, p] == c, s, -np.inf)
+    for p, v in (likelihoods or {}).items():
+        s = s + np.log(np.asarray(v))[xs[:, p]]
+    return float(np.logaddexp.reduce(s) - log_z)
+
+
+def photos(field, count, seed):
+    rng = np.random.default_rng(seed)
+    plots = rng.choice(field.size, size=count, replace=False)
+    return dict(zip(plots.tolist(), np.asarray(field).ravel()[plots].tolist(), strict=True))
+
+
+# ------------------------------------------------------------------------------- parameters
+def test_parameters_round_trip_through_json_exactly():
+    p = MRFParameters((0.0, -0.1234567890123, 1 / 3, np.float64(2.5e-17)), 0.1 + 0.2, np.float32(1.7), "potts")
+    q = MRFParameters.from_dict(json.loads(json.dumps(p.to_dict())))
+    assert q == p
+    assert all(type(v) is float for v in (*q.log_unary, q.beta_t, q.beta_o))
+    model = p.build(fs.FieldGrid(3, 4))
+    assert model.name == "learned-potts" and model.params["beta_t"] == p.beta_t
+    assert model.params["u1"] == p.log_unary[1] and "learned-potts" in repr(model)
+    assert MRFParameters.from_model(model) == p
+
+
+def test_family_contains_the_paper_models():
+    g = fs.FieldGrid(3, 4)
+    m = parametric(g, np.zeros(4), 4.0, 1.0)
+    assert np.array_equal(m.log_along, fs.mrf.m2(g).log_along)
+    assert np.array_equal(m.log_across, fs.mrf.m2(g).log_across)
+    assert MRFParameters.from_model(fs.mrf.m1(g)) == MRFParameters.default(4, 2.0)
+    assert MRFParameters.from_model(fs.mrf.m2(g)) == MRFParameters((0.0,) * 4, 4.0, 1.0)
+    shifted = MRFParameters((1.0, 2.0, 0.5), 1.0, 1.0)  # stored relative to class 0
+    assert shifted.log_unary == (0.0, 1.0, -0.5)
+    with pytest.raises(InputError, match="parametric family"):
+        MRFParameters.from_model(fs.mrf.from_potentials(g, np.arange(16.0).reshape(4, 4)))
+
+
+@pytest.mark.parametrize(
+    ("make", "needle"),
+    [(lambda: MRFParameters((0.0,), 1.0, 1.0), "K >= 2"),
+     (lambda: MRFParameters((0.0, float("nan")), 1.0, 1.0), "finite"),
+     (lambda: MRFParameters((0.0, 0.0), -1.0, 1.0), "beta_t must be positive"),
+     (lambda: MRFParameters((0.0, 0.0), 1.0, 1.0, "cubic"), "pair_form"),
+     (lambda: MRFParameters.from_dict({"beta_t": 1.0}), "lack"),
+     (lambda: ParameterPrior(coupling_sd=0.0), "coupling_sd"),
+     (lambda: ParameterPrior(unequal_classes_prob=0.0), "unequal_classes_prob")],
+)
+def test_bad_parameters_are_rejected(make, needle):
+    with pytest.raises(InputError, match=needle):
+        make()
+
+
+# ------------------------------------------------------------------------------ full maps
+@pytest.mark.parametrize(
+    ("truth", "tol_t", "tol_o", "tol_u"),
+    [(MRFParameters.default(4, 2.0), 0.15, 0.15, 0.15),
+     (MRFParameters((0.0,) * 4, 4.0, 1.0), 0.15, 0.15, 0.15),
+     (MRFParameters(tuple(np.log([0.5, 0.3, 0.2])), 0.7, 0.4, "potts"), 0.15, 0.3, 0.2)],
+    ids=["M1", "M2", "potts-unequal"],
+)
+def test_full_map_recovers_the_parameters(truth, tol_t, tol_o, tol_u):
+    """Pseudo-likelihood, mean over four 30 x 30 Gibbs fields. Worst errors measured over ten
+    such sets of four: M1 11 % / 11 % / 0.10, M2 5 % / 11 % / 0.10, Potts 9 % / 25 % / 0.16
+    (beta_t, beta_o relative; class potentials absolute)."""
+    grid = fs.FieldGrid(30, 30)
+    fits = [MRFParameters.from_model(fit_full_map(grid, f, n_classes=truth.n_classes, pair_form=truth.pair_form))
+            for f in truth.build(grid).sample(4, seed=0)]
+    assert np.mean([p.beta_t for p in fits]) == pytest.approx(truth.beta_t, rel=tol_t)
+    assert np.mean([p.beta_o for p in fits]) == pytest.approx(truth.beta_o, rel=tol_o)
+    assert np.abs(np.mean([p.log_unary for p in fits], axis=0) - truth.log_unary).max() < tol_u
+
+
+def test_full_map_by_bethe_and_masks():
+    grid = fs.FieldGrid(12, 14)
+    truth = MRFParameters((0.0,) * 3, 1.0, 0.5)
+    field = truth.build(grid).sample(1, seed=4)[0]
+    bethe = MRFParameters.from_model(fit_full_map(grid, field, n_classes=3, method="bethe"))
+    pseudo = MRFParameters.from_model(fit_full_map(grid, field, n_classes=3))
+    assert bethe.beta_t == pytest.approx(pseudo.beta_t, rel=0.25)
+    mask = np.ones(grid.shape, dtype=bool)
+    mask[:, -4:] = False  # the right part is not field: its classes must not matter
+    scrambled = field.copy()
+    scrambled[:, -4:] = np.random.default_rng(0).integers(0, 3, size=(12, 4))
+    a = fit_full_map(grid, field, mask, n_classes=3)
+    b = fit_full_map(grid, scrambled, mask, n_classes=3)
+    small = fit_full_map(fs.FieldGrid(12, 10), field[:, :-4], n_classes=3)
+    assert a.params == b.params
+    assert a.params == pytest.approx(small.params, rel=1e-9)
+
+
+# ------------------------------------------------------------------------- the objectives
+def test_bethe_gradient_matches_finite_differences():
+    grid = fs.FieldGrid(5, 6)
+    params = MRFParameters((0.0, 0.3, -0.2), 1.3, 0.7)
+    obs = {0: 1, 7: 2, 20: 0, 29: 1}
+    lik = {13: [0.7, 0.2, 0.1], 16: [0.1, 0.3, 0.6]}
+    value, grad = bethe_log_evidence(params.build(grid), obs, likelihoods=lik, gradient=True)
+    theta = np.array([*params.log_unary[1:], params.beta_t, params.beta_o])
+    fd = []
+    for j in range(theta.size):
+        e = np.zeros(theta.size)
+        e[j] = 1e-5
+
+        def at(t):
+            return bethe_log_evidence(MRFParameters((0.0, *t[:2]), t[2], t[3]).build(grid), obs, likelihoods=lik)
+
+        fd.append((at(theta + e) - at(theta - e)) / 2e-5)
+    assert np.allclose(grad, fd, rtol=1e-5, atol=1e-6)
+    assert value < 0
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_evidences_are_close_to_the_exact_one_on_a_tiny_grid(k):
+    """3 x 3, against enumeration. Measured worst errors: Bethe 0.02 nats (K=2) / 0.06 (K=3)
+    at beta = 2, growing with the coupling; prequential BP 0.01 / 0.02."""
+    grid = fs.FieldGrid(3, 3)
+    obs = {0: 1, 4: 0, 8: k - 1}
+    lik = {2: np.linspace(1.0, 0.2, k)}
+    for beta in (0.5, 1.0, 2.0):
+        model = MRFParameters((0.0,) * k, beta, 0.6 * beta).build(grid)
+        exact = brute_force_log_evidence(model, obs, lik)
+        assert bethe_log_evidence(model, obs, likelihoods=lik) == pytest.approx(exact, abs=0.1)
+        assert predictive_log_evidence(model, obs, likelihoods=lik) == pytest.approx(exact, abs=0.05)
+
+
+def test_pairwise_beliefs_are_consistent_with_the_marginals():
+    grid = fs.FieldGrid(4, 5)
+    post = fs.mrf.m2(grid, n_classes=3).posterior({3: 2, 12: 0}, tol=1e-12)
+    along, across = pairwise_beliefs(post)
+    m = post.marginals.reshape(4, 5, 3)
+    assert along.shape == (4, 4, 3, 3) and across.shape == (3, 5, 3, 3)
+    assert np.allclose(along.sum(axis=(-2, -1)), 1.0)
+    assert np.allclose(along.sum(axis=-1), m[:, :-1], atol=1e-9)
+    assert np.allclose(along.sum(axis=-2), m[:, 1:], atol=1e-9)
+    assert np.allclose(across.sum(axis=-1), m[:-1], atol=1e-9)
+
+
+# ------------------------------------------------------------------------ fits from photos
+@pytest.fixture(scope="module")
+def small_case():
+    grid = fs.FieldGrid(10, 12)
+    field = MRFParameters(tuple(np.log([0.7, 0.2, 0.1])), 0.8, 0.5).build(grid).sample(1, seed=6)[0]
+    return grid, field, photos(field, 40, seed=1)
+
+
+def test_fit_learns_unequal_classes_and_stays_uniform_otherwise(small_case):
+    grid, _, obs = small_case
+    start = MRFParameters.default(3).build(grid)
+    res = fit_parameters(start, obs)
+    assert res.model.name == "learned" and res.method == "predictive"
+    assert res.unequal_classes_weight > 0.9
+    assert res.model.posterior().marginals.mean(axis=0)[0] > 0.5
+    uniform = MRFParameters.default(3, 2.0).build(grid).sample(1, seed=2)[0]
+    flat = fit_parameters(start, photos(uniform, 40, seed=1))
+    assert flat.unequal_classes_weight < 0.5
+    assert np.abs(flat.parameters.log_unary).max() < 0.2
+    assert np.isclose(res.coupling_weights.sum(), 1.0) and res.coupling_grid.shape == (36, 2)
+
+
+def test_fit_is_deterministic_including_warm_starts(small_case):
+    grid, _, obs = small_case
+    start = MRFParameters.default(3).build(grid)
+    first = dict(list(obs.items())[:30])
+
+    def chain():
+        a = fit_parameters(start, first)
+        b = fit_parameters(start, obs, warm_start=a)
+        return a.parameters, b.parameters, fit_parameters(start, obs, warm_start=b.parameters).parameters
+
+    one, two = chain(), chain()
+    assert one == two  # dataclass equality of Python floats: bit for bit
+    assert fit(start, obs).params == fit(start, obs).params
+    bethe = [fit_parameters(start, obs, method="bethe").parameters for _ in range(2)]
+    assert bethe[0] == bethe[1]
+
+
+def test_warm_start_reuses_the_grid_and_agrees_with_a_cold_fit(small_case):
+    grid, _, obs = small_case
+    start = MRFParameters.default(3).build(grid)
+    items = list(obs.items())
+    warm = fit_parameters(start, dict(items[:35]))
+    warm = fit_parameters(start, obs, warm_start=warm)
+    cold = fit_parameters(start, obs)
+    assert warm.sweeps < cold.sweeps
+    assert warm.parameters.beta_t == pytest.approx(cold.parameters.beta_t, rel=0.05)
+    assert np.allclose(warm.parameters.log_unary, cold.parameters.log_unary, atol=0.05)
+    shuffled = fit_parameters(start, dict(items[::-1]), warm_start=warm)  # not an extension: cold grid
+    assert shuffled.parameters.beta_t == pytest.approx(cold.parameters.beta_t, rel=0.2)
+
+
+def test_noisy_camera_likelihoods_are_accepted(small_case):
+    grid, _, obs = small_case
+    confusion = np.array([[0.8, 0.2, 0.0], [0.1, 0.8, 0.1], [0.0, 0.2, 0.8]])
+    rng = np.random.default_rng(0)
+    lik = {p: confusion[:, rng.choice(3, p=confusion[c])] for p, c in obs.items()}
+    res = fit_parameters(MRFParameters.default(3).build(grid), likelihoods=lik)
+    assert res.model.posterior(likelihoods=lik).marginals.shape == (grid.n_plots, 3)
+    assert res.unequal_classes_weight > 0.5
+    both = fit_parameters(MRFParameters.default(3).build(grid), dict(list(obs.items())[:5]), likelihoods=lik)
+    assert np.isfinite(both.log_evidence)
+
+
+def test_the_mask_is_respected():
+    grid, small = fs.FieldGrid(6, 9), fs.FieldGrid(6, 7)
+    mask = np.ones(grid.shape, dtype=bool)
+    mask[:, 7:] = False
+    field = MRFParameters.default(3, 1.0).build(small).sample(1, seed=9)[0]
+    obs_small = photos(field, 15, seed=3)
+    obs_big = {grid.index(*small.rowcol(p)): c for p, c in obs_small.items()}
+    a = fit_parameters(MRFParameters.default(3).build(grid, mask.ravel()), obs_big, bp_tol=1e-9)
+    b = fit_parameters(MRFParameters.default(3).build(small), obs_small, bp_tol=1e-9)
+    assert a.model.is_masked
+    assert a.parameters.beta_t == pytest.approx(b.parameters.beta_t, rel=1e-3)
+    assert np.allclose(a.parameters.log_unary, b.parameters.log_unary, atol=1e-3)
+    with pytest.raises(InputError, match="outside the field"):
+        fit(a.model, {grid.index(0, 8): 1})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [({"observations": {0: 3}}, "class 3 at plot 0 is outside 0..2"),
+     ({"observations": {99: 0}}, "outside the 4 x 5 grid"),
+     ({"observations": ([0, 1], [1])}, "differ in length"),
+     ({"likelihoods": {2: [0.5, 0.5]}}, "must be 3 non-negative numbers"),
+     ({"likelihoods": {2: [0.5, -0.1, 0.6]}}, "non-negative"),
+     ({"observations": {4: 1}}, "outside the field"),
+     ({"method": "grid"}, "method"),
+     ({"max_steps": 0}, "max_steps"),
+     ({"warm_start": "last"}, "warm_start"),
+     ({"warm_start": MRFParameters.default(4)}, "4 classes")],
+)
+def test_bad_input_raises_input_error(kwargs, needle):
+    grid = fs.FieldGrid(4, 5)
+    mask = np.ones(20, dtype=bool)
+    mask[4] = False
+    model = MRFParameters.default(3).build(grid, mask)
+    with pytest.raises(InputError, match=needle) as info:
+        fit_parameters(model, **kwargs)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("field", "needle"),
+    [(np.zeros((3, 3), dtype=int), "shape"),
+     (np.full((4, 5), 3), "class 3 is outside 0..2"),
+     (np.zeros((4, 5)), "integer")],
+)
+def test_bad_full_maps_raise_input_error(field, needle):
+    with pytest.raises(InputError, match=needle):
+        fit_full_map(fs.FieldGrid(4, 5), field, n_classes=3)
