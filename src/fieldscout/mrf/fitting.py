@@ -485,6 +485,12 @@ PASS_TOL = 1e-3
 #: point, so its error is second order in the messages' and 1e-3 moves the evidence
 #: differences by < 0.01 nats (1e-6 costs four times the sweeps).
 GRID_TOL = 1e-3
+#: The class potentials are refitted at the estimated couplings only when the posterior
+#: weight of unequal classes exceeds this; else the stage-1 (or previous) ones are shrunk.
+LEARN_REFIT = 0.05
+#: A warm fit keeps the learned class potentials of the previous call's grid when the new
+#: stage-1 potentials differ by less than this (the free runs of the grid then stand).
+U1_REUSE = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -546,10 +552,12 @@ def _base(layout: _Layout, u: NDArray) -> NDArray:
 
 
 def _bethe_side(layout: _Layout, u: NDArray, evidence: _Evidence, msgs: NDArray, log_t: NDArray, log_o: NDArray,
-                side: Any) -> tuple[float, NDArray]:
-    """Bethe ``log Z`` and class counts at class potentials ``u`` (BP converged in place)."""
+                side: Any, converge: bool = True) -> tuple[float, NDArray]:
+    """Bethe ``log Z`` and class counts at class potentials ``u`` (BP converged in place, unless
+    the messages are known to be within the tolerance already)."""
     phi = _base(layout, u) * evidence.factor
-    _converge(phi, msgs, _send(log_t, log_o), side)
+    if converge:
+        _converge(phi, msgs, _send(log_t, log_o), side)
     counts = np.empty(layout.k)
     value = _fitting_kernels.bethe_terms(phi, u + evidence.log_factor, msgs, layout.feature, log_t, log_o,
                                          layout.inside, layout.degree, counts)[0]
@@ -604,7 +612,9 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
             clamped0[g] = free0[g]
         phi = entered.copy()
         loglik[g] += _fitting_kernels.predictive_pass(phi, clamped0[g], sendm, plot_r, plot_c, lik, PASS_TOL, 200)
-        c0 = _bethe_side(layout, zero, evidence, clamped0[g], log_t, log_o, side)[0]
+        # the pass leaves every message within PASS_TOL of its fixed point, and the Bethe
+        # log Z is stationary there: no global run needed
+        c0 = _bethe_side(layout, zero, evidence, clamped0[g], log_t, log_o, side, converge=False)[0]
         if known == 0:
             aligned0[g], clamped1[g], free1[g] = clamped0[g], clamped0[g], clamped0[g]
             free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, side)[0]
@@ -624,6 +634,55 @@ def _evidence_factor(layout: _Layout, seq: tuple) -> NDArray:
         v = np.asarray(lik)
         factor[p] *= v / v.max()
     return factor.reshape(*layout.shape, layout.k)
+
+
+#: The posterior over couplings is read on a grid this many times finer per axis, the
+#: log-likelihood interpolated between the computed grid points by monotone cubics: the
+#: likelihood drops steeply above its peak and slowly below it, so a posterior mean on the
+#: coarse points alone falls short of the peak (M1: 1.5 for a peak at 1.9).
+REFINE = 6
+
+
+def _pchip_weights(x: NDArray, y: NDArray) -> NDArray:
+    """Slopes of the monotone (Fritsch-Carlson) cubic through ``(x, y)`` along the last axis."""
+    h = np.diff(x)
+    delta = np.diff(y, axis=-1) / h
+    d = np.zeros_like(y)
+    inner = (delta[..., :-1] * delta[..., 1:]) > 0
+    w1 = 2 * h[1:] + h[:-1]
+    w2 = h[1:] + 2 * h[:-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        harmonic = (w1 + w2) / (w1 / delta[..., :-1] + w2 / delta[..., 1:])
+    d[..., 1:-1] = np.where(inner, harmonic, 0.0)
+    d[..., 0] = delta[..., 0]
+    d[..., -1] = delta[..., -1]
+    return d
+
+
+def _pchip(x: NDArray, y: NDArray, xq: NDArray) -> NDArray:
+    """Monotone cubic interpolation of ``y`` (nodes ``x`` on its last axis) at ``xq``."""
+    d = _pchip_weights(x, y)
+    i = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
+    h = x[i + 1] - x[i]
+    t = (xq - x[i]) / h
+    h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
+    h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+    return h00 * y[..., i] + h10 * h * d[..., i] + h01 * y[..., i + 1] + h11 * h * d[..., i + 1]
+
+
+def _refine(log_axis: NDArray, surface: NDArray) -> tuple[NDArray, NDArray]:
+    """The ``(n, n)`` surface on the ``(m, m)`` finer grid, and that grid's log axis."""
+    fine = np.linspace(log_axis[0], log_axis[-1], (log_axis.size - 1) * REFINE + 1)
+    across = _pchip(log_axis, surface, fine)  # (n, m): along beta_o for each beta_t
+    return fine, _pchip(log_axis, across.T, fine).T  # (m, m)
+
+
+def _coarse_weights(fine: NDArray, n_axis: int) -> NDArray:
+    """Posterior weights of the fine grid gathered to the nearest computed grid point."""
+    nearest = np.rint(np.arange(fine.shape[0]) / REFINE).astype(int)
+    out = np.zeros((n_axis, n_axis))
+    np.add.at(out, (nearest[:, None], nearest[None, :]), fine)
+    return out.ravel()
 
 
 def _log_dirichlet_norm(k: int, alpha: float) -> float:
@@ -729,7 +788,7 @@ def fit_parameters(
     warm_start: FitResult | MRFParameters | PairwiseMRF | None = None,
     pair_form: PairForm | None = None,
     max_steps: int = 6,
-    step_tol: float = 1e-3,
+    step_tol: float = 5e-3,
     bp_tol: float = 1e-6,
     bp_max_iters: int = 500,
     fd_step: float = 1e-2,
@@ -857,6 +916,8 @@ def fit_parameters(
                                                    _kept(kept, "ref_hessian", (k - 1, k - 1)))
         u1 = np.concatenate([[0.0], z[:k - 1]])
         z_ref_fit = z[:k - 1].copy()
+        if grid_prev is not None and np.abs(u1 - grid_prev.u1).max() < U1_REUSE:
+            u1 = np.array(grid_prev.u1)  # the grid's learned-class runs stay valid: no free reruns
         alpha = prior.class_pseudo_counts
         q = prior.unequal_classes_prob
         occam = (_class_log_prior(alpha, u1) + _log_dirichlet_norm(k, alpha) + 0.5 * (k - 1) * math.log(2 * math.pi)
@@ -865,31 +926,35 @@ def fit_parameters(
         grid_side = _Side(_Evidence.none(layout), np.zeros(0), max(bp_tol, GRID_TOL), bp_max_iters)
         loglik0, loglik1, grid_state = _predictive_grid(
             layout, u1, evidence, seq, grid_prev, key, betas, grid_side)
-        log_prior = _grid_log_prior(prior, betas)
+        n_axis = len(COUPLING_STEPS)
+        log_axis = np.log(np.asarray(COUPLING_STEPS) * prior.beta)
+        fine, lik0 = _refine(log_axis, loglik0.reshape(n_axis, n_axis))
+        lik1 = _refine(log_axis, loglik1.reshape(n_axis, n_axis))[1]
+        fine_betas = np.exp(np.stack(np.meshgrid(fine, fine, indexing="ij"), axis=-1).reshape(-1, 2))
+        log_prior = _grid_log_prior(prior, fine_betas)
         if alpha == 0 or q == 1:  # improper class prior or no choice: always learn
-            log_post = np.stack([np.full_like(loglik0, -np.inf), loglik1 + log_prior], axis=1)
+            log_post = np.stack([np.full(log_prior.shape, -np.inf), lik1.ravel() + log_prior], axis=1)
         else:
-            log_post = np.stack([loglik0 + log_prior + math.log(1 - q),
-                                 loglik1 + occam + log_prior + math.log(q)], axis=1)
+            log_post = np.stack([lik0.ravel() + log_prior + math.log(1 - q),
+                                 lik1.ravel() + occam + log_prior + math.log(q)], axis=1)
         top = float(log_post.max())
-        weights = np.exp(log_post - top)
-        total = float(weights.sum())
-        weights /= total
+        fine_weights = np.exp(log_post - top)
+        total = float(fine_weights.sum())
+        fine_weights /= total
         value = top + math.log(total) - float(np.logaddexp.reduce(log_prior))
-        learn = float(weights[:, 1].sum())
+        learn = float(fine_weights[:, 1].sum())
         # 3. the couplings: posterior mean of log beta; the class potentials refitted there
         # and shrunk by the posterior odds that the classes differ from uniform
-        log_b = weights.sum(axis=1) @ np.log(betas)
+        log_b = fine_weights.sum(axis=1) @ np.log(fine_betas)
+        weights = _coarse_weights(fine_weights.sum(axis=1).reshape(fine.size, fine.size), n_axis)
         u_fit = _kept(kept, "fit_unary", (k,))  # the previous call's refit: a closer start
         z = np.concatenate([z[:k - 1] if u_fit is None else u_fit[1:], log_b])
-        if learn > 1e-3:
-            bethe.align_free = True  # the free run in the photos' phase at the new couplings
+        if learn > LEARN_REFIT:  # below, the shrunk potentials hardly depend on the refit
             z, _, more, converged, h_fit = bethe.maximise(z, u_axes, max_steps, step_tol, fd_step,
                                                           _kept(kept, "bethe_hessian", (k - 1, k - 1)))
             steps += more
             fit_unary = np.concatenate([[0.0], z[:k - 1]])
         z[:k - 1] *= learn
-        weights = weights.sum(axis=1)
     params = MRFParameters._from_z(z, start.pair_form)
     sides = (bethe.free, bethe.clamped, ref.free, ref.clamped, grid_side)
     converged = converged and all(side.converged for side in sides)
