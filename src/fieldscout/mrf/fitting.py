@@ -238,9 +238,9 @@ def _class_log_prior(alpha: float, u: NDArray) -> float:
 
 #: The prior :func:`fit` uses unless told otherwise.
 DEFAULT_PRIOR = ParameterPrior()
-#: The prior :func:`fit_full_map` uses unless told otherwise: a full map carries hundreds of
-#: times the information of a mission's photos, so only a trace of shrinkage is kept (it
-#: keeps the Newton steps finite on a field of one class).
+#: The prior :func:`fit_full_map` uses unless told otherwise: a full map carries many times
+#: the information of a mission's photos, so only a trace of shrinkage is kept (it keeps the
+#: Newton steps finite on a field of one class).
 FULL_MAP_PRIOR = ParameterPrior(coupling_sd=5.0, anisotropy_sd=5.0, class_pseudo_counts=0.5)
 
 
