@@ -7,6 +7,7 @@ the prior itself is re-estimated from all the photos before each (re)plan.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -15,9 +16,10 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..mrf.belief_propagation import Posterior, infer
+from ..mrf.fitting import FitResult, MRFParameters, ParameterPrior, fit_parameters
 from ..mrf.model import PairwiseMRF
 
-__all__ = ["LOCAL_UPDATE_HALF", "Learner", "MapKnowledge"]
+__all__ = ["LOCAL_UPDATE_HALF", "Learner", "MapKnowledge", "PriorLearner", "describe_prior"]
 
 #: Half-width (plots) of the window in which BP reruns after one observation: the paper's
 #: models move max-marginals by < 1 % beyond 4-9 plots.
@@ -25,6 +27,54 @@ LOCAL_UPDATE_HALF = 10
 
 #: Re-estimates a prior from the photos: ``learner(model, observed, likelihoods) -> model``.
 Learner = Callable[[PairwiseMRF, dict[int, int], dict[int, NDArray[np.float64]]], PairwiseMRF]
+
+
+class PriorLearner:
+    """Re-estimates the prior's class frequencies and couplings from every photo so far
+    (:func:`fieldscout.mrf.fit_parameters`), warm-started from its previous fit.
+
+    A fit is made at a (re)plan once ``min_photos`` photos are in and the photos have grown by
+    ``growth`` (a fraction) since the last fit, at least one: a strategy that plans after every
+    photo (greedy) then re-estimates about 25 times in 120 photos instead of 120, and each fit
+    sees noticeably more evidence than the last. The sequence of fits depends on the photos
+    only, so a resumed mission re-learns exactly the same parameters.
+
+    Parameters
+    ----------
+    prior : ParameterPrior, optional
+        The weak prior on the parameters (default: centred on beta = 1, uniform classes).
+    min_photos : int
+    growth : float
+    pair_form : {"linear", "potts"}, optional
+        Default the start model's form (the paper's linear one).
+    """
+
+    def __init__(self, prior: ParameterPrior | None = None, *, min_photos: int = 5, growth: float = 0.1,
+                 pair_form: str | None = None):
+        self.prior = prior
+        self.min_photos = int(min_photos)
+        self.growth = float(growth)
+        self.pair_form = pair_form
+        self.last: FitResult | None = None
+        self.last_n = 0
+        self.fits = 0
+
+    def __call__(self, model: PairwiseMRF, observed: dict[int, int],
+                 likelihoods: dict[int, NDArray[np.float64]]) -> PairwiseMRF:
+        n = len(observed) + len(likelihoods)
+        due = n >= self.min_photos and n >= self.last_n + max(1, math.ceil(self.growth * self.last_n))
+        if not due:
+            return model
+        warm: FitResult | PairwiseMRF | MRFParameters = self.last if self.last is not None else model
+        options: dict[str, Any] = {}
+        if self.prior is not None:
+            options["prior"] = self.prior
+        if self.pair_form is not None:
+            options["pair_form"] = self.pair_form
+        self.last = fit_parameters(model, observed, likelihoods=likelihoods, warm_start=warm, **options)
+        self.last_n = n
+        self.fits += 1
+        return self.last.model
 
 
 class MapKnowledge:
@@ -75,4 +125,9 @@ class MapKnowledge:
         if model is not self.model:
             self.model = model
             self.posterior = infer(model, post.observed, likelihoods=post.likelihoods, warm_start=post)
-        return dict(self.model.params)
+        return describe_prior(self.model)
+
+
+def describe_prior(model: PairwiseMRF) -> dict[str, Any]:
+    """The prior's name and parameters, as JSON-able plain numbers."""
+    return {"name": model.name, **{k: float(v) for k, v in model.params.items()}}

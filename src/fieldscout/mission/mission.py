@@ -29,7 +29,7 @@ from ..quality import ces, eps_per_plot
 from ..strategies import DEFAULT_STRATEGY, Strategy, make_strategy
 from ..validation import check_integer, check_number
 from .journal import Journal, JournalContents, JournalWriter
-from .knowledge import Learner, MapKnowledge
+from .knowledge import Learner, MapKnowledge, PriorLearner, describe_prior
 from .loop import DecisionClock, MissionState, fly
 from .observers import Observers, TraceRecorder
 from .replay import Replay
@@ -115,6 +115,10 @@ class Mission:
         Launch plot; default the bottom-left corner (the nearest plot inside a field boundary).
     sampling_limit : float
         Stop after this fraction of the plots inside the field has been observed (the paper: 0.5).
+    learn : bool
+        Re-estimate the prior's class frequencies and couplings from the photos before each
+        (re)plan (:class:`~fieldscout.mission.knowledge.PriorLearner`); the map and the next
+        goals then come from the re-estimated prior.
     """
 
     strategy: str | Strategy = DEFAULT_STRATEGY
@@ -124,6 +128,7 @@ class Mission:
     seed: int = 0
     launch: int | None = None
     sampling_limit: float = 0.5
+    learn: bool = False
 
     def __post_init__(self) -> None:
         cm = get_cost_model(self.cost_model)
@@ -136,6 +141,9 @@ class Mission:
         if self.launch is not None:
             object.__setattr__(self, "launch", check_integer(self.launch, "launch", minimum=0))
         object.__setattr__(self, "strategy_options", dict(self.strategy_options or {}))
+        if not isinstance(self.learn, bool | np.bool_):
+            raise InputError(f"learn must be True or False, got {self.learn!r}")
+        object.__setattr__(self, "learn", bool(self.learn))
         make_strategy(self.strategy, **self.strategy_options)  # an unknown name or option fails here
 
     # ------------------------------------------------------------ description
@@ -149,7 +157,7 @@ class Mission:
         assert isinstance(self.cost_model, CostModel)
         return {"strategy": self.strategy_name, "strategy_options": dict(self.strategy_options),
                 "cost_model": dataclasses.asdict(self.cost_model), "budget": self.budget, "seed": self.seed,
-                "launch": self.launch, "sampling_limit": self.sampling_limit}
+                "launch": self.launch, "sampling_limit": self.sampling_limit, "learn": self.learn}
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> Mission:
@@ -159,7 +167,8 @@ class Mission:
             cost_model = CostModel(**cm) if isinstance(cm, Mapping) else cm
             return cls(strategy=config["strategy"], strategy_options=config.get("strategy_options") or {},
                        cost_model=cost_model, budget=config["budget"], seed=config["seed"],
-                       launch=config.get("launch"), sampling_limit=config["sampling_limit"])
+                       launch=config.get("launch"), sampling_limit=config["sampling_limit"],
+                       learn=bool(config.get("learn", False)))
         except (KeyError, TypeError) as exc:
             raise InputError(f"not a mission configuration ({exc})") from None
 
@@ -220,7 +229,8 @@ class Mission:
         progress : callable, optional
             Called with each trace row.
         learner : callable, optional
-            Re-estimates the prior from the photos before each (re)plan.
+            Re-estimates the prior from the photos before each (re)plan; default a
+            :class:`~fieldscout.mission.knowledge.PriorLearner` when the mission learns.
         """
         t_true = _check_truth(truth, model)
         cm = self.cost_model
@@ -252,6 +262,8 @@ class Mission:
                 journal, self.header(model, t_true, **dict(header or {})))
             writer = JournalWriter(jr, contents)
             watchers.insert(1, writer)
+        if learner is None and self.learn:
+            learner = PriorLearner()
         knowledge = MapKnowledge(model, learner)
         state = MissionState(knowledge, vehicle, sensor, cm, max_obs, np.random.default_rng(self.seed))
         clock = DecisionClock()
@@ -319,8 +331,10 @@ class Mission:
             "decision_ms_max": round(1e3 * float(np.max(decisions)), 3) if decisions else 0.0,
             "stop_reason": stop_reason,
         }
+        summary["learn"] = k.learner is not None
+        summary["prior"] = describe_prior(k.model)
         if k.learner is not None:
-            summary["prior"] = dict(k.model.params)
+            summary["initial_prior"] = describe_prior(k.initial_model)
         outcome = strategy.outcome()
         if outcome:
             summary["decided"] = outcome
@@ -357,6 +371,7 @@ def run_mission(
     replay: JournalContents | Sequence[dict[str, Any]] | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
     observers: Sequence[object] = (),
+    learn: bool = False,
     learner: Learner | None = None,
 ) -> MissionResult:
     """Fly one mission and return the map: ``Mission(...).fly(model, truth, ...)`` in one call.
@@ -371,6 +386,6 @@ def run_mission(
     >>> run_mission(truth, model, "lattice", "paper", 100.0).summary["observations"] > 0
     True
     """
-    mission = Mission(strategy, strategy_options or {}, cost_model, budget, seed, launch, sampling_limit)
+    mission = Mission(strategy, strategy_options or {}, cost_model, budget, seed, launch, sampling_limit, learn)
     return mission.fly(model, truth, sensor=sensor, vehicle=vehicle, journal=journal, header=header,
                        resume=replay, observers=observers, progress=progress, learner=learner)

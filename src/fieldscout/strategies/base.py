@@ -162,6 +162,10 @@ class GainTracker:
         self.computations += 1
         return self.gains
 
+    def is_for_model(self, model: PairwiseMRF) -> bool:
+        """Whether the map was computed under this prior."""
+        return self._posterior is not None and self._posterior.model is model
+
     def is_for(self, posterior: Posterior) -> bool:
         """Whether the map was computed (or updated) for exactly this posterior."""
         return self._posterior is posterior

@@ -42,7 +42,8 @@ from ..mrf.belief_propagation import Posterior
 from ..mrf.clamped import photo_value_windows
 from ..planning.ordering import polish_path
 
-__all__ = ["OBJECTIVES", "CoverageValues", "Objective", "RoutePlan", "plan_coverage", "route_budget"]
+__all__ = ["OBJECTIVES", "CoverageValues", "Objective", "RoutePlan", "objective_values", "plan_coverage",
+           "route_budget"]
 
 Objective = Literal["coverage", "sectors"]
 OBJECTIVES: tuple[str, ...] = ("coverage", "sectors")
@@ -68,6 +69,8 @@ class CoverageValues:
         On which side of j the candidate lies (0 up, 1 down, 2 left, 3 right, 4 itself).
     now : ndarray (N,)
         Max-marginal of every plot now (1 outside the field and at observed plots).
+    half : (int, int)
+        The windows' half-widths (rows, cols).
     """
 
     candidates: NDArray[np.int64]
@@ -76,6 +79,7 @@ class CoverageValues:
     valid: NDArray[np.bool_]
     side: NDArray[np.int8]
     now: NDArray[np.float64]
+    half: tuple[int, int]
 
     @classmethod
     def from_posterior(cls, posterior: Posterior, half: tuple[int, int], candidates: ArrayLike | None = None, *,
@@ -109,7 +113,7 @@ class CoverageValues:
         now = posterior.max_marginals().copy()
         now[~inside | posterior.observed_mask] = 1.0
         return cls(cand.astype(np.int64), plots.astype(np.int64), value, valid,
-                   np.ascontiguousarray(np.broadcast_to(side, plots.shape)), now)
+                   np.ascontiguousarray(np.broadcast_to(side, plots.shape)), now, (int(half[0]), int(half[1])))
 
 
     def updated(self, before: Posterior, after: Posterior, half: tuple[int, int], *,
@@ -135,7 +139,7 @@ class CoverageValues:
         now[~inside | after.observed_mask] = 1.0
         return CoverageValues(merge(self.candidates, fresh.candidates), merge(self.plots, fresh.plots),
                               merge(self.value, fresh.value), merge(self.valid, fresh.valid),
-                              merge(self.side, fresh.side), now)
+                              merge(self.side, fresh.side), now, self.half)
 
 
 def _box_dilate(mask: NDArray[np.bool_], hr: int, hc: int) -> NDArray[np.bool_]:
@@ -229,53 +233,65 @@ def _take(t, plots, value, valid, side, best):
 
 
 @njit(cache=True)
+def _edge_cost(route_x, route_y, length, p, x, y, euclid):
+    """Extra metres to visit (x, y) between route stops p and p + 1 (after p if p is the last)."""
+    d1 = _dist(route_x[p], route_y[p], x, y, euclid)
+    if p + 1 < length:
+        return d1 + _dist(x, y, route_x[p + 1], route_y[p + 1], euclid) \
+            - _dist(route_x[p], route_y[p], route_x[p + 1], route_y[p + 1], euclid)
+    return d1
+
+
+@njit(cache=True)
+def _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid):
+    n_gaps = length - 1 if has_end else length
+    best = 1e300
+    pos = -1
+    for p in range(n_gaps):
+        ins = _edge_cost(route_x, route_y, length, p, x, y, euclid)
+        if ins < best:
+            best = ins
+            pos = p
+    return best, pos
+
+
+@njit(cache=True)
 def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plots, value, valid, side, xy,
-            euclid, per_m, per_photo, budget, used, slots_left, sectors):
+            cand_r, cand_c, reach_r, reach_c, euclid, per_m, per_photo, budget, used, slots_left, sectors):
     """Add photos by gain per share of resources while the route fits; returns the new route
-    length, the budget used, the photos left and the gain added."""
+    length, the budget used, the photos left and the gain added.
+
+    Exact and incremental: a candidate's gain depends only on the plots of its window, so after
+    a photo only candidates within ``reach`` of it are re-scored; its cheapest insertion changes
+    only if the route edge it used was split (recomputed) or a new edge is cheaper (checked)."""
     n = xy.shape[0]
     scratch = np.empty(5)
     total = 0.0
+    gain = np.empty(n)
+    ins = np.empty(n)
+    pos = np.empty(n, dtype=np.int64)
+    for t in range(n):
+        if not chosen[t]:
+            gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch)
+            ins[t], pos[t] = _cheapest_insertion(route_x, route_y, length, has_end, xy[t, 0], xy[t, 1], euclid)
     while slots_left > 0:
         best_ratio = -1.0
         bi = -1
-        bpos = -1
-        bcost = 0.0
-        bgain = 0.0
         left = budget - used
-        n_gaps = length - 1 if has_end else length
         for t in range(n):
-            if chosen[t]:
+            if chosen[t] or gain[t] <= 1e-12:
                 continue
-            g = _gain(t, plots, value, valid, side, now, best, sectors, scratch)
-            if g <= 1e-12:
-                continue
-            x = xy[t, 0]
-            y = xy[t, 1]
-            ins_best = 1e300
-            pos = -1
-            for p in range(n_gaps):
-                d1 = _dist(route_x[p], route_y[p], x, y, euclid)
-                if p + 1 < length:
-                    ins = d1 + _dist(x, y, route_x[p + 1], route_y[p + 1], euclid) \
-                        - _dist(route_x[p], route_y[p], route_x[p + 1], route_y[p + 1], euclid)
-                else:
-                    ins = d1
-                if ins < ins_best:
-                    ins_best = ins
-                    pos = p
-            cost = per_m * ins_best + per_photo
+            cost = per_m * ins[t] + per_photo
             if cost > left + 1e-9:
                 continue
-            ratio = g / (cost / max(left, 1e-9) + 1.0 / slots_left)
+            ratio = gain[t] / (cost / max(left, 1e-9) + 1.0 / slots_left)
             if ratio > best_ratio:
                 best_ratio = ratio
                 bi = t
-                bpos = pos
-                bcost = cost
-                bgain = g
         if bi < 0:
             break
+        bpos = pos[bi]
+        bcost = per_m * ins[bi] + per_photo
         for p in range(length, bpos + 1, -1):
             route_x[p] = route_x[p - 1]
             route_y[p] = route_y[p - 1]
@@ -287,9 +303,90 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
         used += bcost
         chosen[bi] = True
         slots_left -= 1
-        total += bgain
+        total += gain[bi]
         _take(bi, plots, value, valid, side, best)
+        n_gaps = length - 1 if has_end else length
+        for t in range(n):
+            if chosen[t]:
+                continue
+            if abs(cand_r[t] - cand_r[bi]) <= reach_r and abs(cand_c[t] - cand_c[bi]) <= reach_c:
+                gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch)
+            x = xy[t, 0]
+            y = xy[t, 1]
+            if pos[t] == bpos:  # its edge was split: look again everywhere
+                ins[t], pos[t] = _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid)
+                continue
+            if pos[t] > bpos:
+                pos[t] += 1
+            for p in (bpos, bpos + 1):
+                if p < n_gaps:
+                    e = _edge_cost(route_x, route_y, length, p, x, y, euclid)
+                    if e < ins[t]:
+                        ins[t] = e
+                        pos[t] = p
     return length, used, slots_left, total
+
+
+@njit(cache=True)
+def _set_values(starts, members, plots, value, valid, side, now, sectors):
+    """The objective of each photo set (members[starts[s]:starts[s+1]] are candidate rows)."""
+    n_sets = starts.shape[0] - 1
+    out = np.empty(n_sets)
+    n = now.shape[0]
+    best = np.zeros((n, 5))
+    touched = np.zeros(n, dtype=np.bool_)
+    scratch = np.empty(5)
+    base = 0.0
+    for j in range(n):
+        base += now[j]
+    for s in range(n_sets):
+        gain = 0.0
+        for m in range(starts[s], starts[s + 1]):
+            t = members[m]
+            for q in range(plots.shape[1]):
+                if not valid[t, q]:
+                    continue
+                j = plots[t, q]
+                u = side[t, q]
+                a = value[t, q]
+                if a <= best[j, u]:
+                    continue
+                for v in range(5):
+                    scratch[v] = best[j, v]
+                before = _plot_value(now[j], scratch, sectors)
+                scratch[u] = a
+                gain += _plot_value(now[j], scratch, sectors) - before
+                best[j, u] = a
+                touched[j] = True
+        out[s] = base + gain
+        for m in range(starts[s], starts[s + 1]):  # reset what this set touched
+            t = members[m]
+            for q in range(plots.shape[1]):
+                if valid[t, q]:
+                    j = plots[t, q]
+                    if touched[j]:
+                        for v in range(5):
+                            best[j, v] = 0.0
+                        touched[j] = False
+    return out
+
+
+def objective_values(values: CoverageValues, photo_sets: Sequence[Sequence[int]],
+                     objective: Objective = "sectors") -> NDArray[np.float64]:
+    """The approximate expected number of correctly mapped plots after each photo set
+    (plots that are not candidates count for nothing)."""
+    if objective not in OBJECTIVES:
+        raise InputError(f"unknown coverage objective {objective!r}; choose from {', '.join(OBJECTIVES)}")
+    row = np.full(int(values.now.shape[0]), -1, dtype=np.int64)
+    row[values.candidates] = np.arange(values.candidates.size)
+    members, starts = [], [0]
+    for plots in photo_sets:
+        r = row[np.asarray(plots, dtype=np.int64)]
+        members.append(r[r >= 0])
+        starts.append(starts[-1] + int((r >= 0).sum()))
+    flat = np.concatenate(members) if members else np.zeros(0, dtype=np.int64)
+    return _set_values(np.asarray(starts, dtype=np.int64), flat.astype(np.int64), values.plots, values.value,
+                       values.valid, values.side, values.now, objective == "sectors")
 
 
 def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel, *, budget: float, start: int,
@@ -344,8 +441,11 @@ def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel
         chosen[index[plot]] = True
         _take(index[plot], values.plots, values.value, values.valid, values.side, best)
     xy_all = grid.centres_m(cand) if cand.size else np.zeros((0, 2))
+    cand_r, cand_c = np.divmod(cand, grid.cols)
+    reach_r, reach_c = values.half[0] * 2, values.half[1] * 2
     length, used, _, gain = _greedy(rx, ry, rid, length, has_end, chosen, best, values.now, values.plots,
-                                    values.value, values.valid, values.side, xy_all, euclid,
+                                    values.value, values.valid, values.side, xy_all, cand_r.astype(np.int64),
+                                    cand_c.astype(np.int64), int(reach_r), int(reach_c), euclid,
                                     cost_model.budget_per_m, cost_model.budget_per_observation, float(budget), used,
                                     int(slots) - len(keep), objective == "sectors")
     order = [int(cand[i]) for i in rid[1: length - (1 if has_end else 0)]]

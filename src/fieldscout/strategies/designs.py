@@ -63,6 +63,7 @@ from ..errors import InputError
 from ..grid import FieldGrid
 from ..mrf.model import PairwiseMRF
 from ..planning import NavigationTask
+from .coverage import objective_values
 
 __all__ = [
     "COARSE_ABOVE_PLOTS",
@@ -114,6 +115,9 @@ TODAY_LATTICES: dict[str, tuple[int, int, bool]] = {
 #: per orientation) and fewer fields are sampled: one BP run costs ~N, and a larger field
 #: averages its CES over more plots, so fewer fields give the same precision.
 COARSE_ABOVE_PLOTS = 2500
+#: Above this many plots the ranking samples fewer fields (and keeps fewer finalists) in
+#: proportion: the paper's 425-plot field gets the full 16.
+SAMPLE_PLOTS = 500
 #: Along-line steps of the full catalogue (every plot .. every 6th plot of a line).
 MAX_STEP = 6
 #: Slack of every budget comparison, as in the mission (``MissionView.affordable_mask``).
@@ -724,6 +728,22 @@ def _sampled_fields(model: PairwiseMRF, mkey: bytes, samples: int, seed: int) ->
     return _FIELDS[key]
 
 
+_COVERAGE: OrderedDict[bytes, Any] = OrderedDict()
+
+
+def _prior_coverage(model: PairwiseMRF, mkey: bytes) -> Any:
+    """The prior's coverage values (what one photo tells around it), cached per model."""
+    from ..quality import influence_extent
+    from .coverage import CoverageValues
+
+    if mkey not in _COVERAGE:
+        _COVERAGE[mkey] = CoverageValues.from_posterior(model.posterior(), influence_extent(model))
+        if len(_COVERAGE) > 8:
+            _COVERAGE.popitem(last=False)
+    _COVERAGE.move_to_end(mkey)
+    return _COVERAGE[mkey]
+
+
 def design_cache_info() -> dict[str, int]:
     """Rankings answered from the cache (``hits``), computed (``misses``), and held (``size``)."""
     return {**_STATS, "size": len(_RANKINGS)}
@@ -733,6 +753,7 @@ def clear_design_cache() -> None:
     """Forget every cached ranking, sampled field and catalogue."""
     _RANKINGS.clear()
     _FIELDS.clear()
+    _COVERAGE.clear()
     _CATALOGUES.clear()
     _ORDERS_CACHE.clear()
     _STATS.update(hits=0, misses=0)
@@ -805,6 +826,7 @@ def best_design(
     screen_samples: int = 2,
     screen_tol: float = 0.1,
     keep: int = 16,
+    screen_by: str = "coverage",
 ) -> ChosenDesign:
     """The systematic design that maps best within the budget and the sampling limit.
 
@@ -840,7 +862,13 @@ def best_design(
         ``"densest-whole"``: today's ``Lattice`` choice (:func:`densest_whole`), scored on the
         same fields.
     screen_samples, screen_tol, keep
-        The screening stage.
+        The screening stage: ``keep`` designs go on to the full scoring.
+    screen_by : {"coverage", "bp"}
+        Screen by the coverage objective of :mod:`~fieldscout.strategies.coverage` under the
+        prior (one clamped-window pass for the model, then no BP per design: about 20 times
+        faster; measured on M1/M2 at 600-1000 m and 20-60 kJ, the design the full scoring of
+        every candidate picks is always in its top 12), or by BP on ``screen_samples`` fields
+        with tolerance ``screen_tol``.
 
     Returns
     -------
@@ -858,8 +886,10 @@ def best_design(
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
             raise InputError(f"{name} must be a positive integer, got {v!r}")
     mkey = _model_key(model)
+    if screen_by not in ("coverage", "bp"):
+        raise InputError(f"screen_by must be 'coverage' or 'bp', got {screen_by!r}")
     key = (mkey, cost_model, budget, start, launch, max_observations, int(samples), int(seed), rule,
-           int(screen_samples), float(screen_tol), int(keep))
+           int(screen_samples), float(screen_tol), int(keep), screen_by)
     if key in _RANKINGS:
         _STATS["hits"] += 1
         _RANKINGS.move_to_end(key)
@@ -867,7 +897,8 @@ def best_design(
     _STATS["misses"] += 1
     n = grid.n_plots
     # a larger field averages its CES over more plots: fewer fields give the same precision
-    n_fields = int(samples) if n <= COARSE_ABOVE_PLOTS else max(4, math.ceil(samples * COARSE_ABOVE_PLOTS / n))
+    # a larger field averages over more plots per sampled field: fewer fields give the same precision
+    n_fields = int(samples) if n <= SAMPLE_PLOTS else max(4, math.ceil(samples * SAMPLE_PLOTS / n))
     n_fields = min(n_fields, int(samples))
     fields = _sampled_fields(model, mkey, n_fields, int(seed))
     if rule == "densest-whole":
@@ -891,16 +922,22 @@ def best_design(
     finalists = pruned
     # one field of a large grid averages over as many plots as many small fields
     screen = min(int(screen_samples) if n <= COARSE_ABOVE_PLOTS else 1, n_fields)
-    if n > COARSE_ABOVE_PLOTS:
-        keep = max(4, math.ceil(keep * COARSE_ABOVE_PLOTS / n))
+    if n > SAMPLE_PLOTS:
+        keep = max(6, math.ceil(keep * SAMPLE_PLOTS / n))
     if len(pruned) > keep:
-        rough = np.array([_scores(model, f.plots, fields[:screen], tol=screen_tol)[0].mean()
-                          for _, _, f in pruned])
+        if screen_by == "coverage":
+            # the coverage objective of each design under the prior (no BP per design): on the
+            # paper's models it ranks the design the full scoring picks within its top 12
+            values = _prior_coverage(model, mkey)
+            rough = objective_values(values, [f.plots for _, _, f in pruned], "coverage")
+        else:
+            rough = np.array([_scores(model, f.plots, fields[:screen], tol=screen_tol)[0].mean()
+                              for _, _, f in pruned])
         # stable: ties keep the catalogue order
         best_first = np.argsort(-rough, kind="stable")[:keep]
         finalists = [pruned[i] for i in np.sort(best_first)]
-        log.info("screened %d designs on %d fields; scoring the best %d on %d fields",
-                 len(pruned), screen, len(finalists), n_fields)
+        log.info("screened %d designs (%s); scoring the best %d on %d fields",
+                 len(pruned), screen_by, len(finalists), n_fields)
     scores = [_scores(model, f.plots, fields) for _, _, f in finalists]
     means = np.array([e.mean() for e, _ in scores])
     used = np.array([f.budget_used for _, _, f in finalists])

@@ -110,7 +110,9 @@ class Replanning(StrategyBase):
     def next_plots(self, view: MissionView) -> list[int]:
         if view.left_to_observe <= 0:
             return []
-        if self.stale_ or self.refresh_gains == "always":
+        # a re-estimated prior makes every gain stale
+        relearnt = self.tracker_.gains is not None and not self.tracker_.is_for_model(view.model)
+        if self.stale_ or self.refresh_gains == "always" or relearnt:
             gains = self.tracker_.full(view.posterior)
             self.stale_ = False
         else:

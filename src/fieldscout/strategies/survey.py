@@ -83,7 +83,7 @@ class Survey(StrategyBase):
 
     name = "survey"
 
-    def __init__(self, shares: tuple[float, ...] = (1.0, 0.7, 0.5, 0.0), objectives: tuple[str, ...] = OBJECTIVES,
+    def __init__(self, shares: tuple[float, ...] = (1.0, 0.7, 0.0), objectives: tuple[str, ...] = OBJECTIVES,
                  replan_every: int = 8, max_replans: int = 12, surprise: float = 1.0, samples: int = 16):
         self.shares = tuple(check_number(s, "share", minimum=0.0, maximum=1.0) for s in shares)
         if not self.shares:
