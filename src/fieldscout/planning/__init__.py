@@ -11,17 +11,21 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..errors import InputError
+from .ordering import ORDERINGS, order_points, order_stops
 from .pddl import to_pddl
 from .route_planner import route_plan
 from .siw import siw_available, siw_plan
 from .task import Coverage, NavigationTask, Plan, build_plan, staircase
 
 __all__ = [
+    "ORDERINGS",
     "PLANNERS",
     "Coverage",
     "NavigationTask",
     "Plan",
     "build_plan",
+    "order_points",
+    "order_stops",
     "plan",
     "siw_available",
     "staircase",

@@ -1,51 +1,111 @@
-"""The default planner: covering, ordering and budget in one search.
+"""The default planner: covering, ordering and budget in one search, as a pipeline of steps
+over immutable sites; every step returns new values and leaves its input as it was.
 
-1. *Covering.* Under neighbour coverage one observation can serve several goals (any plot of a
-   goal's neighbourhood covers it), so a greedy set cover first picks observation sites and
-   the goals each is responsible for.
-2. *Ordering.* The sites are ordered by :func:`~fieldscout.planning.ordering.order_stops`.
-3. *Placement.* With the order fixed, a dynamic programme moves each site to the plot of its
-   responsibility's common neighbourhood that makes the whole path shortest, and sites made
-   redundant by their neighbours' new places are removed; ordering and placement alternate
-   while the cost falls (a generalised TSP by DP over the tour order plus local search).
-4. *Budget.* If the route does not fit, :mod:`~fieldscout.planning.orienteering` drops the
-   sites of least value per unit of budget saved, then re-inserts what fits.
+1. *Cover* (:func:`cover_goals`). Under neighbour coverage one observation can serve several
+   goals (any plot of a goal's neighbourhood covers it), so a greedy set cover picks
+   observation sites and the goals each is responsible for.
+2. *Order* (:func:`order_sites`): the sites' visiting order, by
+   :func:`~fieldscout.planning.ordering.order`.
+3. *Place* (:func:`place_sites`, :func:`placed_order_search`): with the order fixed, a dynamic
+   programme moves each site to the plot of its goals' common neighbourhood that makes the
+   whole path shortest (up to 60 sites the order is searched with every move scored that way).
+4. *Prune* (:func:`prune_sites`): sites made redundant by their neighbours' new places go.
+   Place and prune alternate while the cost falls (a generalised TSP).
+5. *Split* (:func:`split_sites`): a site serving several goals becomes one per goal when the
+   extra observations buy a shorter route.
+6. *Fit* (:func:`~fieldscout.planning.orienteering.fit_budget`): if the route does not fit
+   the budget, drop the sites of least value per unit of budget saved, then re-insert what fits.
+
+Every engine used is deterministic (work bounded by counts, never by the clock): the same task
+gives the same plan in any process.
 """
 
 from __future__ import annotations
 
+import logging
 import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .ordering import order_stops, placed_search, polish_path
+from ..errors import InputError
+from .ordering import ILS_MAX_STOPS, Stops, order, polish_path
+from .ordering.knn_ils import knn_ils, knn_ils_order
 from .orienteering import fit_budget
+from .placement import placed_search
 from .task import NavigationTask, Plan, build_plan
 
-__all__ = ["Site", "route_plan"]
+__all__ = [
+    "PLACED_SEARCH_MAX_SITES",
+    "Site",
+    "Sites",
+    "cover_goals",
+    "order_sites",
+    "place_sites",
+    "placed_order_search",
+    "polish_sites",
+    "prune_sites",
+    "route_plan",
+    "split_sites",
+]
+
+log = logging.getLogger(__name__)
 
 
+@dataclass(frozen=True)
 class Site:
-    """An observation site: where it is and which goals it answers for."""
+    """An observation site: the plot it is observed from and the goals it answers for.
 
-    __slots__ = ("goals", "options", "plot")
+    Attributes
+    ----------
+    plot : int
+        Where the observation is made; one of ``options``.
+    goals : tuple of int
+        The goals this site is responsible for (each goal has one responsible site).
+    options : ndarray of int, read-only
+        The plots whose observation covers every goal of ``goals``, sorted.
+    """
 
-    def __init__(self, plot: int, goals: list[int], options: NDArray[np.int64]):
-        self.plot = plot
-        self.goals = goals
-        self.options = options
+    plot: int
+    goals: tuple[int, ...]
+    options: NDArray[np.int64] = field(compare=False, repr=False)
 
-    def __repr__(self) -> str:
-        return f"Site({self.plot}, goals={self.goals})"
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "plot", int(self.plot))
+        object.__setattr__(self, "goals", tuple(int(g) for g in self.goals))
+        opts = np.array(self.options, dtype=np.int64)  # a private copy, frozen below
+        opts.flags.writeable = False
+        object.__setattr__(self, "options", opts)
+        if self.plot not in opts:
+            raise InputError(f"site plot {self.plot} does not cover all of its goals {self.goals}")
+
+    def at(self, plot: int) -> Site:
+        """The same site observed from ``plot`` (one of its options)."""
+        return Site(int(plot), self.goals, self.options)
 
 
-def _options(task: NavigationTask, goals: list[int]) -> NDArray[np.int64]:
+#: The sites of a route, in visiting order.
+Sites = tuple[Site, ...]
+#: ``trace(step, sites)``: called with each value the pipeline produces (see :func:`route_plan`).
+Trace = Callable[[str, Sites], None]
+
+#: Up to this many sites, the order is searched with every move scored at the best placement
+#: (cubic in the sites); beyond, placement and ordering alternate.
+PLACED_SEARCH_MAX_SITES = 60
+
+
+def _options(task: NavigationTask, goals: Sequence[int]) -> NDArray[np.int64]:
     """Plots whose observation covers all of ``goals``."""
     common = set(task.candidates(goals[0]).tolist())
     for g in goals[1:]:
         common &= set(task.candidates(g).tolist())
     return np.array(sorted(common), dtype=np.int64)
+
+
+def _site(task: NavigationTask, plot: int, goals: Sequence[int]) -> Site:
+    return Site(plot, tuple(goals), _options(task, goals))
 
 
 def _cover_matrix(task: NavigationTask, plots: NDArray[np.int64]) -> NDArray[np.bool_]:
@@ -55,11 +115,16 @@ def _cover_matrix(task: NavigationTask, plots: NDArray[np.int64]) -> NDArray[np.
     return task.grid.distance_m(plots[:, None], goals[None, :], "manhattan") <= reach + 1e-9
 
 
-def initial_sites(task: NavigationTask) -> list[Site]:
+def _route_cost(task: NavigationTask, sites: Sites) -> float:
+    return task.cost_of(task.route_length_m([s.plot for s in sites]), len(sites))
+
+
+# ------------------------------------------------------------------------------------ cover
+def cover_goals(task: NavigationTask) -> Sites:
     """Greedy set cover of the goals by candidate plots (each goal's own plot under ``self``)."""
     goals = list(task.goals)
     if task.coverage == "self":
-        return [Site(g, [g], np.array([g], dtype=np.int64)) for g in goals]
+        return tuple(Site(g, (g,), np.array([g], dtype=np.int64)) for g in goals)
     cand = np.array(sorted({int(p) for g in goals for p in task.candidates(g)}), dtype=np.int64)
     cover = _cover_matrix(task, cand)
     is_goal = np.isin(cand, goals)
@@ -73,14 +138,15 @@ def initial_sites(task: NavigationTask) -> list[Site]:
         mine = np.flatnonzero(cover[best] & uncovered)
         uncovered[mine] = False
         counts -= cover[:, mine].sum(axis=1)
-        gl = [goals[j] for j in mine]
-        sites.append(Site(int(cand[best]), gl, _options(task, gl)))
+        sites.append(_site(task, int(cand[best]), [goals[j] for j in mine]))
         is_goal = is_goal & (np.arange(len(cand)) != best)
-    return sites
+    return tuple(sites)
 
 
-def _stops_matrix(task: NavigationTask, plots: list[int]) -> tuple[NDArray, int | None]:
-    """Distances among [start, *plots, (return plot)] and the index of the fixed end."""
+# ------------------------------------------------------------------------------------ order
+def _stops(task: NavigationTask, plots: Sequence[int], *, coordinates: bool = False) -> Stops:
+    """The ordering problem over [start, *plots, (return plot)]: a matrix for the few-stop
+    engines (as the grid measures it), coordinates for the candidate-list engine."""
     stops = [task.start, *plots]
     end = None
     if task.return_to is not None:
@@ -90,85 +156,98 @@ def _stops_matrix(task: NavigationTask, plots: list[int]) -> tuple[NDArray, int 
             stops.append(task.return_to)
             end = len(stops) - 1
     s = np.asarray(stops, dtype=np.int64)
-    return task.grid.distance_m(s[:, None], s[None, :], task.metric), end
+    if len(plots) <= ILS_MAX_STOPS and not coordinates:
+        return Stops(dist=task.grid.distance_m(s[:, None], s[None, :], task.metric), end=end)
+    return Stops(xy=task.grid.centres_m(s), metric=task.metric, end=end)
 
 
-def order_sites(task: NavigationTask, sites: list[Site], time_limit_s: float, solver: str = "auto") -> list[Site]:
-    """Sites in the shortest visiting order from the start."""
+def _reorder(sites: Sites, path: Sequence[int]) -> Sites:
+    return tuple(sites[i - 1] for i in path if 1 <= i <= len(sites))
+
+
+def _as_path(stops: Stops, n_sites: int) -> list[int]:
+    """The current order [0, 1, .., n] as a path of ``stops`` (to the fixed end, if any)."""
+    path = list(range(n_sites + 1))
+    return path if stops.end in (None, 0) else [*path, stops.end]
+
+
+def order_sites(task: NavigationTask, sites: Sites, solver: str = "auto", *, seed: int = 0,
+                kicks: int | None = None, time_limit_s: float = 1.0) -> Sites:
+    """The sites in the shortest visiting order from the start found by ``solver`` (see
+    :func:`~fieldscout.planning.ordering.order` for ``kicks`` and ``time_limit_s``)."""
     if len(sites) <= 1:
-        return list(sites)
-    dist, end = _stops_matrix(task, [s.plot for s in sites])
-    order = order_stops(dist, end=end, time_limit_s=time_limit_s, solver=solver)
-    return [sites[i - 1] for i in order if 1 <= i <= len(sites)]
+        return tuple(sites)
+    path = order(_stops(task, [s.plot for s in sites]), solver=solver, seed=seed, kicks=kicks,
+                 time_limit_s=time_limit_s)
+    return _reorder(sites, path)
 
 
-def polish_sites(task: NavigationTask, sites: list[Site]) -> list[Site]:
-    """Improve the current order locally (2-opt, Or-opt) without a new global search."""
+def polish_sites(task: NavigationTask, sites: Sites) -> Sites:
+    """The current order improved locally (2-opt, Or-opt) without a new global search."""
     if len(sites) <= 2:
-        return list(sites)
-    dist, end = _stops_matrix(task, [s.plot for s in sites])
-    path = list(range(len(dist))) if end != 0 else [*range(len(dist)), 0]
-    order = polish_path(dist, path, fixed_end=end is not None)
-    return [sites[i - 1] for i in order if 1 <= i <= len(sites)]
+        return tuple(sites)
+    stops = _stops(task, [s.plot for s in sites])
+    path = _as_path(stops, len(sites))
+    if stops.dist is not None:
+        out = polish_path(stops.dist, path if stops.end != 0 else [*path, 0], fixed_end=stops.end is not None)
+    else:
+        out = knn_ils_order(stops, initial=path, kicks=0)
+    return _reorder(sites, out)
 
 
-#: Up to this many sites, the order is searched with every move scored at the best placement
-#: (cubic in the sites); beyond, placement and ordering alternate.
-PLACED_SEARCH_MAX_SITES = 60
+# ------------------------------------------------------------------------------------ place
+def placed_ils_search(task: NavigationTask, sites: Sites, *, seed: int = 0, kicks: int | None = None,
+                      from_order: bool = True) -> Sites:
+    """Order and placement together for many sites: the candidate-list ILS with each site free
+    to stand at any of its options (a generalised TSP move beside 2-opt and Or-opt).
+
+    Starts from the current order (``from_order``) or else from a greedy tour; ``kicks``:
+    default :func:`~fieldscout.planning.ordering.knn_ils.knn_ils_kicks`, 0 for local moves only.
+    """
+    if not sites:
+        return tuple(sites)
+    g = task.grid
+    stops = _stops(task, [s.plot for s in sites], coordinates=True)
+    options = [stops.xy[:1], *(g.centres_m(s.options) for s in sites)]
+    choice = [0, *(int(np.searchsorted(s.options, s.plot)) for s in sites)]
+    if len(stops.xy) > len(sites) + 1:  # the return plot, fixed
+        options.append(stops.xy[-1:])
+        choice.append(0)
+    path, choice = knn_ils(stops, seed=seed, kicks=kicks, options=options, choice=choice,
+                           initial=_as_path(stops, len(sites)) if from_order else None)
+    return merge_coincident(task, tuple(sites[i - 1].at(sites[i - 1].options[choice[i]])
+                                        for i in path if 1 <= i <= len(sites)))
 
 
-def placed_order_search(task: NavigationTask, sites: list[Site]) -> list[Site]:
+def merge_coincident(task: NavigationTask, sites: Sites) -> Sites:
+    """Sites placed on the same plot become one observation serving all their goals."""
+    goals_at: dict[int, list[int]] = {}
+    for s in sites:
+        goals_at.setdefault(s.plot, []).extend(s.goals)
+    out = []
+    for s in sites:
+        goals = goals_at.pop(s.plot, None)
+        if goals is not None:  # the first site on this plot takes everyone's goals
+            out.append(s if len(goals) == len(s.goals) else _site(task, s.plot, goals))
+    return tuple(out)
+
+
+def placed_order_search(task: NavigationTask, sites: Sites) -> Sites:
     """Or-opt/2-opt on the order with each site at its best option (generalised TSP)."""
     if not sites:
-        return sites
+        return tuple(sites)
     g = task.grid
     options_xy = [g.centres_m(s.options) for s in sites]
     end = g.centres_m([task.return_to])[0] if task.return_to is not None else None
-    order, choice, _ = placed_search(options_xy, g.centres_m([task.start])[0], end,
-                                     task.metric == "euclidean", list(range(len(sites))))
-    out = [sites[i] for i in order]
-    for s, c in zip(out, choice, strict=True):
-        s.plot = int(s.options[c])
-    return merge_coincident(task, out)
+    order_, choice, _ = placed_search(options_xy, g.centres_m([task.start])[0], end,
+                                      task.metric == "euclidean", list(range(len(sites))))
+    return merge_coincident(task, tuple(sites[i].at(sites[i].options[c]) for i, c in zip(order_, choice, strict=True)))
 
 
-def merge_coincident(task: NavigationTask, sites: list[Site]) -> list[Site]:
-    """Sites placed on the same plot become one observation serving all their goals."""
-    first: dict[int, Site] = {}
-    out = []
-    for s in sites:
-        if s.plot in first:
-            keep = first[s.plot]
-            keep.goals.extend(s.goals)
-            keep.options = _options(task, keep.goals)
-        else:
-            first[s.plot] = s
-            out.append(s)
-    return out
-
-
-def try_splits(task: NavigationTask, sites: list[Site]) -> list[Site]:
-    """Split a site serving several goals into one per goal when the extra observations buy a
-    shorter route (an observation costs 1.1 moves: two sites on the way can beat one detour)."""
-    best = _route_cost(task, sites)
-    i = 0
-    while i < len(sites):
-        s = sites[i]
-        if len(s.goals) > 1:
-            parts = [Site(s.plot, [g], _options(task, [g])) for g in s.goals]
-            trial = placed_order_search(task, [*sites[:i], *parts, *sites[i + 1 :]])
-            cost = _route_cost(task, trial)
-            if cost < best - 1e-9:
-                sites, best = trial, cost
-                continue
-        i += 1
-    return sites
-
-
-def place_sites(task: NavigationTask, sites: list[Site]) -> list[Site]:
-    """Move each site, in the given order, to the option that makes the path shortest (DP)."""
+def place_sites(task: NavigationTask, sites: Sites) -> Sites:
+    """Each site, in the given order, moved to the option that makes the path shortest (DP)."""
     if not sites:
-        return sites
+        return tuple(sites)
     g = task.grid
     prev_plots = np.array([task.start], dtype=np.int64)
     prev_cost = np.zeros(1)
@@ -183,68 +262,119 @@ def place_sites(task: NavigationTask, sites: list[Site]) -> list[Site]:
     if task.return_to is not None:
         prev_cost = prev_cost + g.distance_m(prev_plots, task.return_to, task.metric)
     k = int(np.argmin(prev_cost))
+    placed = [None] * len(sites)
     for i in range(len(sites) - 1, -1, -1):
-        sites[i].plot = int(sites[i].options[k])
+        placed[i] = sites[i].at(sites[i].options[k])
         k = int(back[i][k])
-    return merge_coincident(task, sites)
+    return merge_coincident(task, tuple(placed))
 
 
-def drop_redundant(task: NavigationTask, sites: list[Site]) -> list[Site]:
-    """Remove sites whose goals are all covered by the other sites where they now stand."""
+# ------------------------------------------------------------------------------------ prune
+def prune_sites(task: NavigationTask, sites: Sites) -> Sites:
+    """The sites without those whose goals are all covered by the others where they now stand;
+    each goal of a removed site passes to a remaining site that covers it."""
     if task.coverage == "self" or len(sites) < 2:
-        return sites
+        return tuple(sites)
     gidx = {g: j for j, g in enumerate(task.goals)}
     cover = _cover_matrix(task, np.array([s.plot for s in sites], dtype=np.int64))
     count = cover.sum(axis=0)  # sites covering each goal
     alive = np.ones(len(sites), dtype=bool)
-    for i, s in enumerate(sites):
-        mine = [gidx[g] for g in s.goals]
-        if np.all(count[mine] - cover[i, mine] >= 1):  # every goal of s has another site
+    goals_of = [list(s.goals) for s in sites]
+    for i in range(len(sites)):
+        mine = [gidx[g] for g in goals_of[i]]
+        if np.all(count[mine] - cover[i, mine] >= 1):  # every goal of site i has another site
             alive[i] = False
             count -= cover[i]
-            for g in s.goals:  # hand each goal to a live site that covers it
-                k = next(k for k in np.flatnonzero(alive & cover[:, gidx[g]]))
-                o = sites[k]
-                o.goals.append(g)
-                # o.plot covers all its goals, so the intersection keeps it
-                o.options = _options(task, o.goals)
-    return [s for s, keep in zip(sites, alive, strict=True) if keep]
+            for g in goals_of[i]:  # hand each goal to the first live site that covers it
+                k = int(np.flatnonzero(alive & cover[:, gidx[g]])[0])
+                goals_of[k].append(g)
+            goals_of[i] = []
+    # a site's plot covers all the goals it was handed, so its new options still hold it
+    return tuple(s if len(goals_of[i]) == len(s.goals) else _site(task, s.plot, goals_of[i])
+                 for i, s in enumerate(sites) if alive[i])
 
 
-def _route_cost(task: NavigationTask, sites: list[Site]) -> float:
-    return task.cost_of(task.route_length_m([s.plot for s in sites]), len(sites))
+# ------------------------------------------------------------------------------------ split
+def split_sites(task: NavigationTask, sites: Sites, trace: Trace | None = None) -> Sites:
+    """Split a site serving several goals into one per goal when the extra observations buy a
+    shorter route (an observation costs 1.1 moves: two sites on the way can beat one detour).
+    Each trial is a new value; a rejected one leaves the kept sites as they were."""
+    best = _route_cost(task, sites)
+    i = 0
+    while i < len(sites):
+        s = sites[i]
+        if len(s.goals) > 1:
+            parts = tuple(_site(task, s.plot, [g]) for g in s.goals)
+            trial = placed_order_search(task, (*sites[:i], *parts, *sites[i + 1 :]))
+            if trace is not None:
+                trace("split-trial", trial)
+            cost = _route_cost(task, trial)
+            if cost < best - 1e-9:
+                sites, best = trial, cost
+                continue
+        i += 1
+    return tuple(sites)
 
 
-def time_limit_for(n: int) -> float:
-    """Local-search time for ``n`` stops: ~10 ms at the paper's 21, ~0.1 s at 200."""
-    return float(np.clip(0.0005 * n, 0.006, 0.15))
-
-
+# ---------------------------------------------------------------------------------- pipeline
 def route_plan(task: NavigationTask, *, time_limit_s: float | None = None, rounds: int = 4,
-               solver: str = "auto") -> Plan:
+               solver: str = "auto", seed: int = 0, trace: Trace | None = None) -> Plan:
     """Plan ``task`` with the default planner; see the module docstring.
 
-    ``solver`` picks the ordering engine (:func:`~fieldscout.planning.ordering.order_stops`):
-    the default is deterministic up to 60 stops; ``"ils"`` makes it deterministic at any size.
-    ``time_limit_s`` caps fast-tsp's search (default: ~10 ms at 21 stops, 0.1 s at 200).
+    Parameters
+    ----------
+    task : NavigationTask
+    time_limit_s : float, optional
+        Wall-clock cap of ``solver="fast-tsp"`` only (default 1 s); no other engine looks at
+        the clock.
+    rounds : int
+        Most place-and-prune rounds under neighbour coverage.
+    solver : str
+        The ordering engine (:data:`~fieldscout.planning.ordering.ORDERINGS`); ``"auto"``
+        (default) is deterministic at every size.
+    seed : int
+        Seed of the ordering's kicks.
+    trace : callable, optional
+        ``trace(step, sites)`` receives each value the pipeline produces, trials included:
+        ``"cover"``, ``"order"``, ``"place"``, ``"prune"``, ``"split-trial"``, ``"split"``,
+        ``"fit"``. For tests and diagnostics.
     """
     t0 = time.perf_counter()
-    limit = time_limit_for(len(task.goals)) if time_limit_s is None else time_limit_s
-    sites = order_sites(task, initial_sites(task), limit, solver)
+    limit = 1.0 if time_limit_s is None else float(time_limit_s)
+
+    def note(step: str, sites: Sites) -> Sites:
+        if trace is not None:
+            trace(step, sites)
+        return sites
+
+    sites = note("cover", cover_goals(task))
+    many = len(sites) > PLACED_SEARCH_MAX_SITES
+    if task.coverage == "neighbours" and many:
+        # the search that follows moves sites as it orders them: a local-search order suffices
+        sites = note("order", order_sites(task, sites, solver, seed=seed, kicks=0, time_limit_s=limit))
+    else:
+        sites = note("order", order_sites(task, sites, solver, seed=seed, time_limit_s=limit))
     if task.coverage == "neighbours":
         best = _route_cost(task, sites)
-        for _ in range(rounds):
-            if len(sites) <= PLACED_SEARCH_MAX_SITES:
-                sites = placed_order_search(task, sites)
-            else:
-                sites = polish_sites(task, place_sites(task, sites))
-            sites = drop_redundant(task, sites)
-            cost = _route_cost(task, sites)
+        for r in range(rounds):
+            if not many:
+                trial = note("place", placed_order_search(task, sites))
+            else:  # kicks in the first round; later rounds repair what pruning changed
+                trial = note("place", placed_ils_search(task, sites, seed=seed, kicks=None if r == 0 else 0))
+            trial = note("prune", prune_sites(task, trial))
+            cost = _route_cost(task, trial)
+            if cost > best + 1e-9:
+                break  # keep what we had
+            sites = trial
             if cost >= best - 1e-9:
                 break
             best = cost
-        if len(sites) <= PLACED_SEARCH_MAX_SITES:
-            sites = try_splits(task, sites)
-        sites = place_sites(task, sites)
-    sites = fit_budget(task, sites, limit, solver)
-    return build_plan(task, [s.plot for s in sites], "route", time.perf_counter() - t0)
+        if not many:
+            sites = note("split", split_sites(task, sites, trace))
+        sites = note("place", place_sites(task, sites))
+    sites = note("fit", fit_budget(task, sites, solver, seed=seed, time_limit_s=limit))
+    result = build_plan(task, [s.plot for s in sites], "route", time.perf_counter() - t0)
+    if len(task.goals) > 500:
+        log.info("planned %d goals: %d observations, %.0f m, in %.2f s", len(task.goals),
+                 len(result.observations), result.length_m, result.compute_s)
+    return result

@@ -128,11 +128,18 @@ class NavigationTask:
         """Goals covered by a set of observations."""
         if len(observations) == 0 or len(self.goals) == 0:
             return set()
+        g = self.grid
         goals = np.asarray(self.goals, dtype=np.int64)
-        obs = np.asarray(observations, dtype=np.int64)
-        d = self.grid.distance_m(goals[:, None], obs[None, :], "manhattan")
-        reach = 0.0 if self.coverage == "self" else self.grid.plot_size_m
-        return set(goals[(d <= reach + 1e-9).any(axis=1)].tolist())
+        seen = np.zeros(g.n_plots, dtype=bool)  # a mask, not a goals x observations matrix:
+        seen[g.check_plots(np.asarray(observations, dtype=np.int64))] = True  # O(n) at 5000 stops
+        hit = seen[goals]
+        if self.coverage == "neighbours":  # a goal's own plot or one of its 4 neighbours
+            r, c = np.divmod(goals, g.cols)
+            for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                rr, cc = r + dr, c + dc
+                inside = (rr >= 0) & (rr < g.rows) & (cc >= 0) & (cc < g.cols)
+                hit[inside] |= seen[rr[inside] * g.cols + cc[inside]]
+        return set(goals[hit].tolist())
 
     def candidates(self, goal: int) -> NDArray[np.int64]:
         """Plots whose observation covers ``goal``: itself, and its neighbours under
