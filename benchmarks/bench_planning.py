@@ -1,17 +1,21 @@
-"""Route quality and speed of the planners, beside the targets of issue 3.
+"""Route quality and speed of the planners, beside the targets of issue 3 and of the
+hardening issue (deterministic at every size).
 
 Instances are fixed-seed random goal sets: 17 x 25 with n = 21 (5 seeds, own-plot and
-neighbour coverage), 50 x 50 with n = 50 and 100, 100 x 100 with n = 200. "Best known" is the
-best of: CP-SAT (30 s, hinted with our route; proven optimal where it says so), our planner
-with a long search, and (own-plot coverage) fast-tsp run for 10 s.
+neighbour coverage), 50 x 50 with n = 50 and 100, 100 x 100 with n = 200, and own-plot
+333 x 333 with n = 1000 and 5000. "Best known" is the best of: CP-SAT (30 s, hinted with our
+route; proven optimal where it says so), our planner, and the planner on fast-tsp's ordering
+given 10 s (20 rounds), when fast-tsp is installed. The large instances are also planned twice
+to show that the plan does not change.
 
 Run: ``python benchmarks/bench_planning.py`` (``--siw-large`` also runs SIW on 100 x 100,
-which takes about a minute and 1 GB; ``--quick`` uses short oracle runs).
+which takes about a minute and 1 GB; ``--quick`` uses short oracle runs, 3 s).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import time
 
 import numpy as np
@@ -29,15 +33,28 @@ def instance(rows: int, cols: int, n: int, seed: int, coverage: str) -> Navigati
     return NavigationTask(grid=grid, start=int(plots[0]), goals=plots[1:].tolist(), coverage=coverage)
 
 
+HAVE_FAST_TSP = importlib.util.find_spec("fast_tsp") is not None
+
+
 def timed_plan(task: NavigationTask, planner: str = "auto", repeat: int = 5):
-    plan(task, planner)  # warm-up (numba compile on first use)
-    times, result = [], None
+    """The plan, its median planning time, and whether every repeat gave the same plan."""
+    first = plan(task, planner)  # warm-up (numba compile on first use)
+    times, result, same = [], None, True
     for _ in range(repeat):
         t = time.perf_counter()
         result = plan(task, planner)
         times.append(time.perf_counter() - t)
+        same &= result.observations == first.observations
     result.check(task)
-    return result, float(np.median(times))
+    return result, float(np.median(times)), same
+
+
+def fast_tsp_plan(task: NavigationTask, seconds: float, rounds: int = 20):
+    if not HAVE_FAST_TSP:
+        return None
+    p = route_plan(task, time_limit_s=seconds, rounds=rounds, solver="fast-tsp")
+    p.check(task)
+    return p
 
 
 def best_known(task: NavigationTask, ours, oracle_s: float):
@@ -49,7 +66,9 @@ def best_known(task: NavigationTask, ours, oracle_s: float):
             cands.append(c)
         except fs.InputError:  # no solution within the time limit
             pass
-    cands.append(route_plan(task, time_limit_s=min(10.0, oracle_s), rounds=20, solver="fast-tsp"))
+    ref = fast_tsp_plan(task, min(10.0, oracle_s))
+    if ref is not None:
+        cands.append(ref)
     best = min(cands, key=lambda p: p.cost)
     proven = any(p.info.get("optimal") and abs(p.cost - best.cost) < 1e-6 for p in cands)
     return best, proven
@@ -68,7 +87,7 @@ def main() -> None:
               (50, 50, 100, 0, "neighbours"), (100, 100, 200, 0, "self"), (100, 100, 200, 0, "neighbours")]
     for rows, cols, n, seed, cov in cases:
         task = instance(rows, cols, n, seed, cov)
-        ours, dt = timed_plan(task)
+        ours, dt, _ = timed_plan(task)
         best, proven = best_known(task, ours, oracle_s)
         name = f"{rows}x{cols} n={n} {cov} seed={seed}"
         ratio = ours.cost / best.cost
@@ -77,10 +96,24 @@ def main() -> None:
         key = f"{rows}x{cols} n={n} {cov}"
         summary.setdefault(key, []).append((ratio, dt, proven and ratio < 1 + 1e-9))
         if siw_available() and (n <= 100 or args.siw_large):
-            siw, sdt = timed_plan(task, "siw", repeat=1)
+            siw, sdt, _ = timed_plan(task, "siw", repeat=1)
             print(f"{'':<34}{'siw':<8}{siw.length_m:>10.0f}{siw.cost:>9.1f}{siw.cost / best.cost:>8.4f}"
                   f"{1e3 * sdt:>10.1f}   route is {100 * (1 - ours.length_m / siw.length_m):.1f} % shorter")
             summary.setdefault("siw", []).append(1 - ours.length_m / siw.length_m)
+    large = {}
+    for n in (1000, 5000):
+        task = instance(333, 333, n, 0, "self")
+        ours, dt, same = timed_plan(task, repeat=3 if n <= 1000 else 2)
+        ref_s = oracle_s if args.quick else 10.0
+        ref = fast_tsp_plan(task, ref_s, rounds=1)
+        name = f"333x333 n={n} self seed=0"
+        tail = "   fast-tsp not installed"
+        if ref is not None:
+            tail = (f"   fast-tsp {ref_s:.0f} s: {ref.length_m:.0f} m, cost {ref.cost:.1f}; "
+                    f"ours {100 * (ours.length_m / ref.length_m - 1):+.2f} % length")
+        ratio = ours.cost / ref.cost if ref is not None else float("nan")
+        print(f"{name:<34}{'route':<8}{ours.length_m:>10.0f}{ours.cost:>9.1f}{ratio:>8.4f}{1e3 * dt:>10.1f}{tail}")
+        large[n] = (ours, dt, same, ref, ref_s)
     print()
     r = summary["17x25 n=21 self"]
     worst = 100 * (max(x[0] for x in r) - 1)
@@ -94,6 +127,14 @@ def main() -> None:
         r = summary[f"100x100 n=200 {cov}"]
         print(f"n=200 {cov}: +{100 * (r[0][0] - 1):.2f} % (target <= 1 %) "
               f"in {1e3 * r[0][1]:.0f} ms (target <= 200 ms)")
+    for n, limit in ((1000, 1.0), (5000, 5.0)):
+        ours, dt, same, ref, ref_s = large[n]
+        vs = "fast-tsp not installed"
+        if ref is not None:
+            vs = (f"{100 * (ours.cost / ref.cost - 1):+.2f} % cost, {100 * (ours.length_m / ref.length_m - 1):+.2f} %"
+                  f" length vs fast-tsp given {ref_s:.0f} s (target <= +3 %)")
+        print(f"n={n} self: {'deterministic' if same else 'NOT deterministic'} (same plan every run), {vs}, "
+              f"in {dt:.2f} s (target <= {limit:.0f} s)")
     if "siw" in summary:
         s = summary["siw"]
         print(f"route vs SIW: {100 * np.min(s):.1f}-{100 * np.max(s):.1f} % shorter, "

@@ -116,7 +116,7 @@ def order(stops: Stops, *, solver: str = "auto", seed: int = 0, initial: Sequenc
     """
     name = solver
     if solver != "auto":
-        ORDERINGS[solver]
+        _ = ORDERINGS[solver]  # an unknown name raises InputError here, before any work
     if stops.m <= 1:
         return [0]
     n_free = len(stops.middle)
