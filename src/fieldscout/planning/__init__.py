@@ -1,6 +1,12 @@
 """Ordering the visits: the navigation task, the default route planner, the paper's SIW
 planner (optional ``lapkt`` extra), and PDDL export.
 
+The route planner (:mod:`.route_planner`) is a pipeline over immutable sites; the visiting
+order comes from the engines of :mod:`.ordering` (one module each, named in
+:data:`ORDERINGS`), placement under neighbour coverage from :mod:`.placement`, the budget from
+:mod:`.orienteering`. With the defaults every plan is deterministic: the same task gives the
+same plan in any process, at any size.
+
 ``plan(task, planner="auto")`` always returns a :class:`Plan`; a plan with no observations
 (``plan.is_empty``) is the answer "no plan": not even one goal fits the budget. That is the
 ``π = ∅`` that ends the paper's Algorithm 1.

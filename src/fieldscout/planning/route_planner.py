@@ -6,9 +6,11 @@ over immutable sites; every step returns new values and leaves its input as it w
    observation sites and the goals each is responsible for.
 2. *Order* (:func:`order_sites`): the sites' visiting order, by
    :func:`~fieldscout.planning.ordering.order`.
-3. *Place* (:func:`place_sites`, :func:`placed_order_search`): with the order fixed, a dynamic
-   programme moves each site to the plot of its goals' common neighbourhood that makes the
-   whole path shortest (up to 60 sites the order is searched with every move scored that way).
+3. *Place*: each site may stand on any plot of its goals' common neighbourhood (its options).
+   Up to 60 sites :func:`placed_order_search` searches the order with every move scored at the
+   best placement (a DP over the order); beyond, :func:`placed_ils_search` runs the
+   candidate-list ILS with a placement move beside 2-opt and Or-opt. :func:`place_sites` is the
+   DP alone: the best options for a fixed order.
 4. *Prune* (:func:`prune_sites`): sites made redundant by their neighbours' new places go.
    Place and prune alternate while the cost falls (a generalised TSP).
 5. *Split* (:func:`split_sites`): a site serving several goals becomes one per goal when the
@@ -42,8 +44,10 @@ __all__ = [
     "Site",
     "Sites",
     "cover_goals",
+    "merge_coincident",
     "order_sites",
     "place_sites",
+    "placed_ils_search",
     "placed_order_search",
     "polish_sites",
     "prune_sites",

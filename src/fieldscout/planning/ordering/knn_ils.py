@@ -1,11 +1,20 @@
 """Iterated local search over candidate lists: the deterministic engine for many stops.
 
-Greedy-edge start, then 2-opt and Or-opt moves tried only towards each node's ``k`` nearest
-neighbours, driven by a queue of "dirty" nodes (don't-look bits: a node whose surroundings did
-not change is not looked at again). Then a fixed number of seeded kicks: a double bridge with
-its cuts close together, repaired by local search from its six ends, kept if the path got
-shorter. Work is bounded by counts (moves, kicks), never by the clock, so the same stops and
-seed give the same path on any machine.
+1. *Start*: the greedy-edge tour over k-nearest-neighbour candidate lists (:mod:`.candidates`).
+2. *Local search* (:func:`local_search`), driven by a queue of "dirty" nodes (don't-look bits:
+   a node whose surroundings did not change is not looked at again). At each node, first
+   improvement among: a placement move (:func:`replace_step`, when stops may stand at one of
+   several points), 2-opt (:func:`two_opt_step`), Or-opt of 1-3 nodes (:func:`or_opt_step`) and
+   a Lin-Kernighan chain of up to :data:`CHAIN_DEPTH` 2-opt exchanges (:func:`chain_step`,
+   the sequential 3-opt moves), each only towards a node's candidates.
+3. *Kicks*: a fixed number of seeded double bridges whose cuts lie close together
+   (:func:`~fieldscout.planning.ordering.tour.segment_double_bridge`), repaired by local
+   search from their six ends; a kick is kept unless the tour got longer (equal lengths are
+   common on a grid, and drifting across them measured better) and undone from a log of its
+   reversals otherwise.
+
+Work is bounded by counts (moves, kicks), never by the clock, so the same stops and seed give
+the same path on any machine.
 """
 
 from __future__ import annotations
@@ -184,10 +193,10 @@ def chain_step(tour, pos, knn, geo, t1, queue, queued, ht, log, trial_log, max_d
                 t3 = -1
                 t4 = -1
                 best_g = -np.inf
+                # the first exchange takes each candidate in turn (breadth k); deeper ones take
+                # the candidate that leaves the most gain (breadth 1, Lin-Kernighan's look-ahead)
                 for t in range(knn.shape[1]):
-                    c = knn[t2, t]
-                    if depth == 0:
-                        c = c0
+                    c = c0 if depth == 0 else knn[t2, t]
                     g1 = g - dist(t2, c, geo)
                     if g1 <= _EPS:
                         break
@@ -253,15 +262,6 @@ def local_search(tour, pos, knn, geo, queue, queued, ht, log, trial_log, max_mov
             moves += 1
             _push(queue, queued, ht, a)
     return total
-
-
-@njit(cache=True)
-def _tour_length(tour, geo):
-    m = tour.shape[0]
-    s = 0.0
-    for i in range(m - 1):
-        s += dist(tour[i], tour[i + 1], geo)
-    return s + dist(tour[m - 1], tour[0], geo)
 
 
 @njit(cache=True)
