@@ -72,6 +72,7 @@ def fit_budget(task: NavigationTask, sites: Sites, solver: str = "auto", *, seed
     dropped: list[Site] = []
     values = dict(zip(task.goals, task.values, strict=True))
     g = task.grid
+    worth = [_value(values, s) for s in kept]  # kept in step with ``kept``
     while kept and _use(task, [s.plot for s in kept]) > task.budget + 1e-9:
         st = _stop_array(task, [s.plot for s in kept])
         n = len(kept)
@@ -82,16 +83,17 @@ def fit_budget(task: NavigationTask, sites: Sites, solver: str = "auto", *, seed
         detour = g.distance_m(prev, here, task.metric) + np.where(
             has_next, g.distance_m(here, nxt, task.metric) - g.distance_m(prev, nxt, task.metric), 0.0)
         saving = task.budget_per_m * detour + task.budget_per_observation
-        worth = np.array([_value(values, s) for s in kept])
-        ratio = np.where(saving > 1e-12, worth / np.maximum(saving, 1e-12), np.inf)
+        ratio = np.where(saving > 1e-12, np.asarray(worth) / np.maximum(saving, 1e-12), np.inf)
         k = int(np.argmin(ratio))
         dropped.append(kept.pop(k))
+        worth.pop(k)
         if len(dropped) % REORDER_EVERY == 0 and kept:
             # a full search while it is cheap; beyond, local moves from the current order
             if len(kept) <= ILS_MAX_STOPS:
                 kept = list(order_sites(task, tuple(kept), solver, seed=seed, time_limit_s=time_limit_s))
             else:
                 kept = list(polish_sites(task, tuple(kept)))
+            worth = [_value(values, s) for s in kept]
     if kept:
         kept = list(order_sites(task, tuple(kept), solver, seed=seed, time_limit_s=time_limit_s))
     # put back the most valuable dropped sites wherever they fit most cheaply

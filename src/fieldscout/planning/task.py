@@ -172,6 +172,10 @@ def staircase(grid: FieldGrid, a: int, b: int) -> list[int]:
     """Adjacent-plot path from ``a`` to ``b`` (excluding ``a``): along the row, then the column."""
     ra, ca = grid.rowcol(a)
     rb, cb = grid.rowcol(b)
+    return _staircase(grid, int(ra), int(ca), int(rb), int(cb))
+
+
+def _staircase(grid: FieldGrid, ra: int, ca: int, rb: int, cb: int) -> list[int]:
     step_c = 1 if cb >= ca else -1
     step_r = 1 if rb >= ra else -1
     path = [ra * grid.cols + c for c in range(ca + step_c, cb + step_c, step_c)] if cb != ca else []
@@ -278,12 +282,16 @@ def build_plan(task: NavigationTask, observations: Sequence[int], planner: str,
                **info: object) -> Plan:
     """Assemble a :class:`Plan` for ``observations`` (in order), deriving everything else."""
     obs = tuple(int(o) for o in observations)
+    task.grid.check_plots(np.asarray(obs, dtype=np.int64), "observation plot")
     if waypoints is None:
         stops = [task.start, *obs] + ([task.return_to] if task.return_to is not None else [])
         if task.metric == "manhattan":
             wp = [task.start]
-            for a, b in itertools.pairwise(stops):
-                wp.extend(staircase(task.grid, a, b))
+            # all stops are checked plots: their rows and columns at once, not leg by leg
+            rows, cols = np.divmod(np.asarray(stops, dtype=np.int64), task.grid.cols)
+            rc = list(zip(rows.tolist(), cols.tolist(), strict=True))
+            for (ra, ca), (rb, cb) in itertools.pairwise(rc):
+                wp.extend(_staircase(task.grid, ra, ca, rb, cb))
         else:
             wp = [stops[0]] + [b for a, b in itertools.pairwise(stops) if b != a]
     else:

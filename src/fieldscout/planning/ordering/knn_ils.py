@@ -313,9 +313,10 @@ def _search(tour, knn, geo, kicks, window, seed, max_depth, max_moves, kick_move
 
 
 def knn_ils_kicks(n: int) -> int:
-    """Kicks for ``n`` stops: 10 per stop, at least 2000 (~0.1 s; within 1 % of fast-tsp's
-    10-second tours at 200 stops). About 0.4 s at 1000 stops and 2 s at 5000 on one core."""
-    return max(2000, 10 * int(n))
+    """Kicks for ``n`` stops: 10 per stop from 2000 (within 1 % of fast-tsp's 10-second tours at
+    200 stops in ~0.1 s), growing by 3 per stop beyond 500: 8000 at 1000 stops, 20000 at 5000
+    (~0.4 s and ~1 s of search on one core; an onboard computer may be several times slower)."""
+    return max(2000, min(10 * int(n), 5000 + 3 * int(n)))
 
 
 def knn_ils(stops: Stops, *, seed: int = 0, initial: list[int] | None = None, kicks: int | None = None,

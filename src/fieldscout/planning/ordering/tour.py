@@ -1,8 +1,9 @@
 """A tour as an array with positions, and the edge exchanges of the large-n engine.
 
 ``tour[i]`` is the node at position ``i`` of a cycle and ``pos[v]`` the position of node ``v``.
-Every move here is a sequence of 2-opt exchanges, and each exchange reverses whichever side of
-the cycle is shorter, so a move costs the length of the stretch it turns, not ``O(m)``.
+The improving moves here are sequences of 2-opt exchanges, each reversing whichever side of
+the cycle is shorter, so that a move costs the length of the stretch it turns, not ``O(m)``;
+the kick rewrites the short window it disturbs.
 
 A path is made a cycle by one *dummy* node joined to the start (and to a fixed end) at no cost
 and to every other node at a cost ``big`` that exceeds any saving: the cycle's best shape keeps
@@ -153,7 +154,8 @@ def segment_double_bridge(tour, pos, i, o1, o2, geo):
     """Swap the adjacent segments A = (i, i+o1] and B = (i+o1, i+o2] (positions, cyclic):
     ``.. t[i] A B t[i+o2+1] ..`` becomes ``.. t[i] B A t[i+o2+1] ..``, a double bridge whose
     cuts lie close together, so that local search repairs it locally. Returns the change in
-    length and fills nothing else; the caller restarts the search at the six ends."""
+    length; the caller restarts the local search at the six ends. Swapping back undoes it:
+    ``segment_double_bridge(tour, pos, i, o2 - o1, o2, geo)``."""
     m = tour.shape[0]
     a0 = tour[i]
     a1 = tour[(i + 1) % m]
