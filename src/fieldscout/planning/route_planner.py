@@ -79,10 +79,14 @@ class Site:
     def __post_init__(self) -> None:
         object.__setattr__(self, "plot", int(self.plot))
         object.__setattr__(self, "goals", tuple(int(g) for g in self.goals))
-        opts = np.array(self.options, dtype=np.int64)  # a private copy, frozen below
-        opts.flags.writeable = False
-        object.__setattr__(self, "options", opts)
-        if self.plot not in opts:
+        opts = self.options
+        # a frozen array of another site is shared as it is; anything else is copied and frozen
+        if not (isinstance(opts, np.ndarray) and opts.dtype == np.int64 and opts.base is None
+                and not opts.flags.writeable):
+            opts = np.array(opts, dtype=np.int64)
+            opts.flags.writeable = False
+            object.__setattr__(self, "options", opts)
+        if self.plot not in opts.tolist():
             raise InputError(f"site plot {self.plot} does not cover all of its goals {self.goals}")
 
     def at(self, plot: int) -> Site:
@@ -165,6 +169,12 @@ def _stops(task: NavigationTask, plots: Sequence[int], *, coordinates: bool = Fa
     return Stops(xy=task.grid.centres_m(s), metric=task.metric, end=end)
 
 
+def _option_centres(task: NavigationTask, sites: Sites) -> list[NDArray[np.float64]]:
+    """Each site's options as points (k_i, 2), from one call for all sites."""
+    xy = task.grid.centres_m(np.concatenate([s.options for s in sites]))
+    return np.split(xy, np.cumsum([len(s.options) for s in sites])[:-1])
+
+
 def _reorder(sites: Sites, path: Sequence[int]) -> Sites:
     return tuple(sites[i - 1] for i in path if 1 <= i <= len(sites))
 
@@ -210,9 +220,8 @@ def placed_ils_search(task: NavigationTask, sites: Sites, *, seed: int = 0, kick
     """
     if not sites:
         return tuple(sites)
-    g = task.grid
     stops = _stops(task, [s.plot for s in sites], coordinates=True)
-    options = [stops.xy[:1], *(g.centres_m(s.options) for s in sites)]
+    options = [stops.xy[:1], *_option_centres(task, sites)]
     choice = [0, *(int(np.searchsorted(s.options, s.plot)) for s in sites)]
     if len(stops.xy) > len(sites) + 1:  # the return plot, fixed
         options.append(stops.xy[-1:])
@@ -241,7 +250,7 @@ def placed_order_search(task: NavigationTask, sites: Sites) -> Sites:
     if not sites:
         return tuple(sites)
     g = task.grid
-    options_xy = [g.centres_m(s.options) for s in sites]
+    options_xy = _option_centres(task, sites)
     end = g.centres_m([task.return_to])[0] if task.return_to is not None else None
     order_, choice, _ = placed_search(options_xy, g.centres_m([task.start])[0], end,
                                       task.metric == "euclidean", list(range(len(sites))))
