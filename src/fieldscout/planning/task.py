@@ -128,11 +128,18 @@ class NavigationTask:
         """Goals covered by a set of observations."""
         if len(observations) == 0 or len(self.goals) == 0:
             return set()
+        g = self.grid
         goals = np.asarray(self.goals, dtype=np.int64)
-        obs = np.asarray(observations, dtype=np.int64)
-        d = self.grid.distance_m(goals[:, None], obs[None, :], "manhattan")
-        reach = 0.0 if self.coverage == "self" else self.grid.plot_size_m
-        return set(goals[(d <= reach + 1e-9).any(axis=1)].tolist())
+        seen = np.zeros(g.n_plots, dtype=bool)  # a mask, not a goals x observations matrix:
+        seen[g.check_plots(np.asarray(observations, dtype=np.int64))] = True  # O(n) at 5000 stops
+        hit = seen[goals]
+        if self.coverage == "neighbours":  # a goal's own plot or one of its 4 neighbours
+            r, c = np.divmod(goals, g.cols)
+            for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                rr, cc = r + dr, c + dc
+                inside = (rr >= 0) & (rr < g.rows) & (cc >= 0) & (cc < g.cols)
+                hit[inside] |= seen[rr[inside] * g.cols + cc[inside]]
+        return set(goals[hit].tolist())
 
     def candidates(self, goal: int) -> NDArray[np.int64]:
         """Plots whose observation covers ``goal``: itself, and its neighbours under
@@ -165,6 +172,10 @@ def staircase(grid: FieldGrid, a: int, b: int) -> list[int]:
     """Adjacent-plot path from ``a`` to ``b`` (excluding ``a``): along the row, then the column."""
     ra, ca = grid.rowcol(a)
     rb, cb = grid.rowcol(b)
+    return _staircase(grid, int(ra), int(ca), int(rb), int(cb))
+
+
+def _staircase(grid: FieldGrid, ra: int, ca: int, rb: int, cb: int) -> list[int]:
     step_c = 1 if cb >= ca else -1
     step_r = 1 if rb >= ra else -1
     path = [ra * grid.cols + c for c in range(ca + step_c, cb + step_c, step_c)] if cb != ca else []
@@ -271,12 +282,16 @@ def build_plan(task: NavigationTask, observations: Sequence[int], planner: str,
                **info: object) -> Plan:
     """Assemble a :class:`Plan` for ``observations`` (in order), deriving everything else."""
     obs = tuple(int(o) for o in observations)
+    task.grid.check_plots(np.asarray(obs, dtype=np.int64), "observation plot")
     if waypoints is None:
         stops = [task.start, *obs] + ([task.return_to] if task.return_to is not None else [])
         if task.metric == "manhattan":
             wp = [task.start]
-            for a, b in itertools.pairwise(stops):
-                wp.extend(staircase(task.grid, a, b))
+            # all stops are checked plots: their rows and columns at once, not leg by leg
+            rows, cols = np.divmod(np.asarray(stops, dtype=np.int64), task.grid.cols)
+            rc = list(zip(rows.tolist(), cols.tolist(), strict=True))
+            for (ra, ca), (rb, cb) in itertools.pairwise(rc):
+                wp.extend(_staircase(task.grid, ra, ca, rb, cb))
         else:
             wp = [stops[0]] + [b for a, b in itertools.pairwise(stops) if b != a]
     else:
