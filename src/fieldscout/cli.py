@@ -284,19 +284,217 @@ def _cmd_mission(args: argparse.Namespace) -> int:
             progress.close()
         written = write_mission_outputs(result, out)
         if geofield is not None:
-            from .geo import write_geojson, write_geotiff, write_qgc_plan, write_wpl
+            import warnings
+
+            from .geo import HomeAltitudeWarning, write_geojson, write_map_rasters, write_qgc_plan, write_wpl
 
             cm = mission.cost_model
-            written += [write_geotiff(result.posterior, geofield, out / "map.tif"),
-                        write_geojson(result.posterior, geofield, out / "map.geojson"),
-                        write_qgc_plan(geofield, result.launch, result.path, out / "mission.plan",
-                                       cruise_speed=cm.cruise_speed_m_s),  # type: ignore[union-attr]
-                        write_wpl(geofield, result.launch, result.path, out / "mission.waypoints")]
+            _refuse_links(out, ("map_prob.tif", "map_northup.tif", "map_prob_northup.tif", "map.tif.aux.xml",
+                                "map_northup.tif.aux.xml"))
+            if args.home_alt is None:
+                print("fieldscout: warning: no --home-alt: mission.plan and mission.waypoints put home at 0 m above "
+                      "mean sea level; give the launch point's ground altitude", file=sys.stderr)
+            route = {"altitude_m": args.altitude, "hold_s": args.hold,
+                     "autopilot": args.autopilot or "ardupilot-copter", "home_alt_m": args.home_alt,
+                     "camera": args.camera_action, "return_mode": args.return_mode}
+            with warnings.catch_warnings():  # said once above, in one line
+                warnings.simplefilter("ignore", HomeAltitudeWarning)
+                written += write_map_rasters(result.posterior, geofield, out / "map.tif")
+                written += [write_geojson(result.posterior, geofield, out / "map.geojson"),
+                            write_qgc_plan(geofield, result.launch, result.path, out / "mission.plan",
+                                           cruise_speed=cm.cruise_speed_m_s,  # type: ignore[union-attr]
+                                           fence=args.fence, fence_margin_m=args.fence_margin, **route),
+                            write_wpl(geofield, result.launch, result.path, out / "mission.waypoints", **route)]
     s = result.summary
     print(json.dumps({k: s[k] for k in ("strategy", "observations", "distance_m", "replans", "ces",
                                         "eps_per_plot", "compute_s", "stop_reason")}))
     print(f"wrote {', '.join(p.name for p in written)} to {out}")
     return 0
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    """``fieldscout fly``: the mission of ``fieldscout mission`` on a live (or emulated) autopilot."""
+    import json
+
+    from ._io import FolderLock
+    from .costs import get_cost_model
+    from .geo import load_field, write_geojson, write_map_rasters, write_qgc_plan, write_wpl
+    from .mission import Mission, NoisySensor, Sensor, TruthSensor
+    from .mission.mavlink_vehicle import MavlinkVehicle
+    from .mission.outputs import write_mission_outputs
+
+    def load_camera(spec: str, options: Sequence[str]):
+        """The camera plug-in named by ``--camera``: a factory taking the documented keywords
+        (``field``, ``vehicle``, ``n_classes``, ``options``), or a ``sim:`` truth file."""
+        import importlib
+        from importlib import metadata
+
+        opts: dict[str, str] = {}
+        for item in options:
+            key, eq, value = item.partition("=")
+            if not eq or not key.strip():
+                raise InputError(f"--camera-option takes KEY=VALUE, got {item!r}")
+            opts[key.strip()] = value.strip()
+        if spec.startswith("sim:"):
+            return "sim", spec[4:], opts
+        if ":" in spec:
+            module, _, name = spec.partition(":")
+            try:
+                factory = getattr(importlib.import_module(module), name)
+            except (ImportError, AttributeError) as exc:
+                raise InputError(f"--camera {spec}: cannot load {name!r} from {module!r} ({exc})") from None
+            return "plugin", factory, opts
+        found = [ep for ep in metadata.entry_points(group="fieldscout.cameras") if ep.name == spec]
+        if not found:
+            names = sorted(ep.name for ep in metadata.entry_points(group="fieldscout.cameras"))
+            raise InputError(f"--camera {spec!r}: not sim:FILE, package.module:Class or an installed camera "
+                             f"(fieldscout.cameras entry points: {', '.join(names) or 'none'})")
+        try:
+            return "plugin", found[0].load(), opts
+        except Exception as exc:  # a broken plug-in: say which and why, in one line
+            raise InputError(f"--camera {spec}: the entry point does not load ({exc})") from None
+
+    # settings that do not change the mission's decisions but must survive a --resume
+    fly_keys = ("camera", "camera_option", "noise", "autopilot", "altitude", "hold", "camera_action", "return_mode",
+                "fence", "fence_margin", "layer", "crs", "home_alt")
+    contents = None
+    if args.resume is not None:
+        out = Path(args.resume)
+        if not (out / "journal.jsonl").exists():
+            raise InputError(f"--resume {out}: no journal.jsonl there to resume from")
+        contents = _resume_flags(out, args)
+        saved = contents.header.get("fly")
+        if not isinstance(saved, dict):
+            raise InputError(f"{out / 'journal.jsonl'}: not the journal of a `fieldscout fly` mission")
+        for key in fly_keys:
+            setattr(args, key, saved.get(key, getattr(args, key)))
+    else:
+        out = Path(args.out)
+        if (out / "journal.jsonl").exists() and not (out / "summary.json").exists() and not args.force:
+            raise InputError(f"{out} holds an unfinished mission: resume it with --resume {out}, "
+                             "or pass --force to start over")
+        args.field = str(Path(args.field).resolve())
+    kind, camera, camera_opts = load_camera(args.camera, args.camera_option)
+    if kind == "sim":
+        path, _, index = camera.partition("#")
+        args.camera = f"sim:{Path(path).resolve()}" + (f"#{index}" if index else "")
+        camera = args.camera[4:].partition("#")[0]
+    geofield = load_field(args.field, args.plot_size, args.bearing, layer=args.layer, crs=args.crs)
+    args.rows, args.cols = geofield.grid.shape
+    args.truth_source = f"camera {args.camera}"
+    model = build_model(args, geofield.grid.shape, geofield)
+    if contents is not None:
+        mission = Mission.from_config(contents.header["mission"])
+    else:  # a live vehicle keeps the way home whatever the model: so must the plans
+        cm = get_cost_model(args.cost_model).with_return_reserve()
+        mission = Mission(args.strategy, _strategy_options(args), cm, args.budget, args.seed,
+                          sampling_limit=args.sampling_limit)
+    sensor = None
+    if kind == "sim":
+        index = int(args.camera.partition("#")[2] or 0)
+        fields = load_fields(camera, args.classes)
+        if not 0 <= index < len(fields):
+            raise InputError(f"--camera {args.camera}: no field {index} (the file holds {len(fields)})")
+        truth = fields[index].astype(np.int64)
+        if truth.shape != geofield.grid.shape:
+            raise InputError(f"--camera {args.camera}: the truth is {truth.shape} but the field's grid is "
+                             f"{geofield.grid.shape}")
+        sensor = (NoisySensor.symmetric(truth, model.n_classes, args.noise, seed=args.seed) if args.noise
+                  else TruthSensor(truth))
+    launch = mission.launch_plot(model)
+    rasters = ("map.tif", "map.tif.aux.xml", "map_prob.tif", "map_northup.tif", "map_northup.tif.aux.xml",
+               "map_prob_northup.tif")
+    _refuse_links(out, (*MISSION_OUTPUTS, *rasters))
+    total = int(np.floor(mission.sampling_limit * int(model.mask.sum()) + 1e-9))
+    link = args.connect
+    emulator = None
+    with FolderLock(out, "mission folder"):
+        if contents is None:
+            (out / "summary.json").unlink(missing_ok=True)
+        if link == "emulator" or link.startswith("emulator:"):
+            from .autopilot.emulator import Emulator, free_udp_port
+
+            personality = link.partition(":")[2] or "ardupilot-copter"
+            lon, lat = geofield.centres_lonlat([launch])[0]
+            port = free_udp_port()
+            emulator = Emulator(port, (float(lat), float(lon), args.home_alt or 0.0), personality=personality,
+                                time_scale=10.0)
+            emulator.start()
+            print(f"fieldscout: flying the built-in {personality} emulator at 10x real time", file=sys.stderr)
+            link = f"udpin:127.0.0.1:{port}"
+        try:
+            vehicle = MavlinkVehicle(link, geofield, mission.cost_model, mission.budget, launch,  # type: ignore[arg-type]
+                                     autopilot=args.autopilot, altitude_m=args.altitude, hold_s=args.hold,
+                                     camera=args.camera_action, return_mode=args.return_mode, fence=args.fence,
+                                     fence_margin_m=args.fence_margin, arm=args.arm,
+                                     takeoff_battery_pct=args.takeoff_battery, min_battery_pct=args.min_battery,
+                                     link_timeout_s=args.link_timeout, target_system=args.system_id)
+            with vehicle:
+                if sensor is None:
+                    sensor = camera(field=geofield, vehicle=vehicle, n_classes=model.n_classes, options=camera_opts)
+                    if not isinstance(sensor, Sensor):
+                        raise InputError(f"--camera {args.camera}: {type(sensor).__name__} has no observe(plot) "
+                                         "and likelihood(observed) methods")
+                progress = _Progress(total, mission.cost_model.budget_unit)  # type: ignore[union-attr]
+                header = {"cli": _mission_flags(args), "fly": {k: getattr(args, k) for k in fly_keys}}
+                try:
+                    result = mission.fly(model, None, sensor=sensor, vehicle=vehicle, journal=out / "journal.jsonl",
+                                         header=header, resume=contents, progress=progress)
+                finally:
+                    progress.close()
+        finally:
+            if emulator is not None:
+                emulator.close()
+        assert vehicle.autopilot is not None
+        result.summary["vehicle"] = {"autopilot": vehicle.autopilot.value, "home": vehicle.home,
+                                     "uploads": vehicle.uploads, "resends": vehicle.resends,
+                                     "rejected_fixes": vehicle.rejected_fixes,
+                                     "photos_confirmed_by_current": sum(a.confirmed_by == "current"
+                                                                        for a in vehicle.arrivals)}
+        written = write_mission_outputs(result, out)
+        route = {"altitude_m": args.altitude, "hold_s": args.hold, "autopilot": vehicle.autopilot.value,
+                 "home_alt_m": vehicle.home_alt_m if vehicle.home_alt_m is not None else args.home_alt or 0.0,
+                 "camera": args.camera_action, "return_mode": args.return_mode}
+        written += write_map_rasters(result.posterior, geofield, out / "map.tif")
+        written += [write_geojson(result.posterior, geofield, out / "map.geojson"),
+                    write_qgc_plan(geofield, result.launch, result.path, out / "mission.plan",
+                                   cruise_speed=mission.cost_model.cruise_speed_m_s,  # type: ignore[union-attr]
+                                   fence=args.fence, fence_margin_m=args.fence_margin, **route),
+                    write_wpl(geofield, result.launch, result.path, out / "mission.waypoints", **route)]
+    s = result.summary
+    print(json.dumps({k: s[k] for k in ("strategy", "observations", "distance_m", "replans", "compute_s",
+                                        "stop_reason")}))
+    print(f"wrote {', '.join(p.name for p in written)} to {out}")
+    return 0
+
+
+def _add_autopilot_args(p: argparse.ArgumentParser, live: bool = False) -> None:
+    """The autopilot, route and export flags of ``mission`` (the mission files) and ``fly`` (the
+    live upload)."""
+    from .autopilot import AUTOPILOTS, CAMERA_ACTIONS, RETURN_MODES
+
+    g = p.add_argument_group("autopilot" if live else "mission files (with --field)")
+    g.add_argument("--autopilot", choices=list(AUTOPILOTS), default=None,
+                   help="the vehicle's firmware (default: its HEARTBEAT)" if live
+                   else "firmware the mission files are for (default ardupilot-copter)")
+    g.add_argument("--home-alt", type=_any_float, default=None, metavar="M",
+                   help="ground altitude of the launch point above mean sea level, m (fly: the vehicle's "
+                   "HOME_POSITION; this only places the built-in emulator)" if live
+                   else "ground altitude of the launch point above mean sea level, m")
+    g.add_argument("--altitude", type=_positive_float, default=20.0, metavar="M",
+                   help="survey altitude above home, m (default 20)")
+    g.add_argument("--hold", type=_nonneg_float, default=4.0, metavar="S", help="hold over each plot, s (default 4)")
+    g.add_argument("--camera-action", choices=list(CAMERA_ACTIONS), default="auto",
+                   help="camera trigger after each hold (default auto: the autopilot's own)")
+    g.add_argument("--return", dest="return_mode", choices=list(RETURN_MODES), default="rtl",
+                   help="end of the mission: rtl or land over home (default rtl)")
+    g.add_argument("--fence", choices=["hull", "boundary", "none"], default="hull",
+                   help="geofence: hull of the field and home widened by --fence-margin, the boundary, or none")
+    g.add_argument("--fence-margin", type=_nonneg_float, default=10.0, metavar="M", help="fence margin, m (default 10)")
+    g.add_argument("--layer", default=None, metavar="NAME", help="the boundary file's layer (default: the first "
+                   "with a polygon)")
+    g.add_argument("--crs", default=None, metavar="EPSG:XXXX", help="the boundary's CRS, overriding the file's")
+
 
 class _CampaignProgress:
     """A progress bar with an ETA on stderr (a line every 10 s when stderr is not a terminal)."""
@@ -504,7 +702,55 @@ def make_parser() -> argparse.ArgumentParser:
                    help="with --field: tillage direction, degrees from north (default: the longest edge)")
     m.add_argument("--resume", metavar="DIR", help="resume the interrupted mission journaled in DIR")
     m.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
+    _add_autopilot_args(m)
     m.set_defaults(func=_cmd_mission, truth_source=None)
+
+    f = sub.add_parser("fly", help="fly a live MAVLink autopilot (ArduCopter, PX4) over a field and map it",
+                       description="Fly a real multicopter (or the built-in emulator: --connect emulator) over a "
+                       "field boundary: the mission of `fieldscout mission`, each (re)plan uploaded to the "
+                       "autopilot, each photo classified by --camera. The vehicle is checked (GPS, battery, home), "
+                       "armed, taken off, and sent home at the end, on a low battery or budget, and when a lost "
+                       "link comes back. See docs/flying.md.")
+    _add_model_args(f)
+    f.add_argument("--connect", required=True, metavar="LINK",
+                   help="pymavlink link: udp:127.0.0.1:14550 (listen), tcp:HOST:PORT, /dev/ttyACM0, or "
+                   "emulator[:ardupilot-copter|px4] for the built-in emulator")
+    f.add_argument("--field", required=True, help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf)")
+    f.add_argument("--bearing", type=_any_float, default=None,
+                   help="tillage direction, degrees from north (default: the longest edge)")
+    f.add_argument("--camera", required=True, metavar="SPEC",
+                   help="the classifier: package.module:Class, a name of the fieldscout.cameras entry points, or "
+                   "sim:TRUTH.npy[#INDEX] to read the classes from a truth file (trying it out)")
+    f.add_argument("--camera-option", action="append", metavar="KEY=VALUE", default=[],
+                   help="an option for the camera plug-in (repeat)")
+    f.add_argument("--noise", type=_error_rate, default=0.0, help="sim camera: error rate (default 0)")
+    f.add_argument("--strategy", choices=list(STRATEGIES), default=DEFAULT_STRATEGY,
+                   help=f"how plots are chosen (default {DEFAULT_STRATEGY})")
+    f.add_argument("--cost-model", choices=list(COST_MODELS), default="paper",
+                   help="paper or energy (default paper); the way home is always kept in reserve")
+    f.add_argument("--budget", type=_nonneg_float, default=None,
+                   help="flight budget in the cost model's unit (default 4500 m / 60000 J)")
+    f.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    f.add_argument("--sampling-limit", type=_fraction, default=0.5, help="stop at this fraction observed (0.5)")
+    f.add_argument("--n-goals", type=_positive_int, default=None, help="replanning: goals per plan (5%% of plots)")
+    f.add_argument("--threshold-per-goal", type=_nonneg_float, default=0.6,
+                   help="replanning: replan when the deviation exceeds this times the goals (0.6)")
+    f.add_argument("--planner", choices=["auto", "route", "siw"], default="auto", help="route planner (auto)")
+    f.add_argument("--no-arm", dest="arm", action="store_false",
+                   help="the pilot arms the vehicle; fieldscout waits for the armed flag, then starts")
+    f.add_argument("--takeoff-battery", type=_number_type(float, 0.0, maximum=100.0, what="a percentage"),
+                   default=60.0, help="battery needed to take off, %% (default 60)")
+    f.add_argument("--min-battery", type=_number_type(float, 0.0, maximum=100.0, what="a percentage"),
+                   default=30.0, help="battery below which the vehicle is sent home, %% (default 30)")
+    f.add_argument("--link-timeout", type=_positive_float, default=5.0,
+                   help="silence after which the link counts as lost, s (default 5)")
+    f.add_argument("--system-id", type=_positive_int, default=None,
+                   help="the autopilot's MAVLink system id (default: the first autopilot heard)")
+    f.add_argument("--out", default="fieldscout-fly", help="output folder (default ./fieldscout-fly)")
+    f.add_argument("--resume", metavar="DIR", help="resume the interrupted flight journaled in DIR")
+    f.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
+    _add_autopilot_args(f, live=True)
+    f.set_defaults(func=_cmd_fly, truth_source=None)
 
     c = sub.add_parser("campaign", help="run strategies on many fields (Dask) and tabulate like the paper")
     _add_model_args(c)

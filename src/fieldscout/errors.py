@@ -8,6 +8,7 @@ matching built-in (``ValueError``...) so that ordinary ``except ValueError`` cod
 from __future__ import annotations
 
 __all__ = [
+    "AutopilotRefusedError",
     "BudgetExceededError",
     "ConvergenceError",
     "ConvergenceWarning",
@@ -17,6 +18,7 @@ __all__ = [
     "JournalMismatchError",
     "LinkLostError",
     "PlanCheckError",
+    "PreflightError",
     "VehicleError",
 ]
 
@@ -60,3 +62,14 @@ class VehicleError(FieldscoutError, RuntimeError):
 
 class LinkLostError(VehicleError):
     """No message from the vehicle within the link timeout."""
+
+
+class AutopilotRefusedError(VehicleError):
+    """The autopilot refused a command (``COMMAND_ACK`` DENIED, FAILED, UNSUPPORTED...) or an upload
+    (``MISSION_ACK`` other than ACCEPTED); the message names the command or upload, the result the
+    autopilot sent and its last STATUSTEXT."""
+
+
+class PreflightError(VehicleError):
+    """A check before take-off failed: no 3D GPS fix, battery too low or unknown, home too far from
+    the launch plot, the vehicle not armed by the pilot, an airframe fieldscout cannot fly."""

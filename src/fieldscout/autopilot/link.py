@@ -1,0 +1,46 @@
+"""Opening a MAVLink 2 link with pymavlink.
+
+:func:`pymavlink.mavutil.mavlink_connection` speaks MAVLink 1 until it *receives* a MAVLink 2
+packet (``mavfile.auto_mavlink_version``), unless the process sets ``MAVLINK20`` before pymavlink
+is imported. MAVLink 1 has no ``mission_type`` field, so geofence and rally uploads cannot be
+expressed in it (ArduPilot answers them with "Need mavlink2 for item transfer",
+``MissionItemProtocol::mavlink2_requirement_met``). :func:`mavlink2_connection` opens the link
+and switches that one connection to MAVLink 2 at once, as pymavlink's own auto-switch does,
+without touching the process environment.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["mavlink2_connection"]
+
+
+def mavlink2_connection(address: str, *, source_system: int, source_component: int) -> Any:
+    """A pymavlink connection to ``address`` that sends and parses MAVLink 2.
+
+    Parameters
+    ----------
+    address : str
+        Any pymavlink connection string (``udpin:127.0.0.1:14550``, ``udpout:...``,
+        ``tcp:HOST:PORT``, a serial device).
+    source_system, source_component : int
+        Our own system and component ids.
+
+    Returns
+    -------
+    pymavlink.mavutil.mavfile
+    """
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import ardupilotmega as v2
+
+    conn = mavutil.mavlink_connection(address, source_system=source_system, source_component=source_component)
+    if conn.WIRE_PROTOCOL_VERSION != "2.0":
+        old = conn.mav
+        conn.mav = v2.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
+        conn.mav.robust_parsing = True
+        if old.callback is not None:
+            conn.mav.set_callback(old.callback, *(old.callback_args or ()), **(old.callback_kwargs or {}))
+        conn.WIRE_PROTOCOL_VERSION = "2.0"
+    conn.first_byte = False  # already MAVLink 2: no switching on the first packet
+    return conn
