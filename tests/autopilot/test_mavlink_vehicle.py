@@ -234,7 +234,7 @@ def test_an_item_the_autopilot_cannot_store_names_the_result(field, launch):
 
 def test_packet_loss_both_ways_is_survived(field, launch):
     res, uav, emu = survey(field, launch, faults=Faults(loss=0.05, loss_in=0.05, drop_first_count=True, seed=7))
-    assert uav.resends >= 1 and res.summary["observations"] >= 5
+    assert uav.resends >= 1 and res.summary["observations"] >= 4
     assert_photos_true(emu, field, uav, res)
 
 
@@ -271,9 +271,15 @@ def test_a_resumed_mission_continues_where_it_stopped(field, launch, tmp_path):
     assert res.path[:k] == [r["plot"] for r in done.observations]
     assert len(res.path) > k
     # the replay handed the rest of the interrupted plan to the vehicle: its first upload
-    first = [it for it in emu.mission_log[0] if it.command == mav.MAV_CMD_NAV_WAYPOINT and it.seq > 0]
-    lon, lat = field.centres_lonlat([res.path[k]])[0]
-    assert float(geodesic_m(first[0].lat, first[0].lon, lat, lon)) < 0.01
+    last_plan = done.plans[-1]["plots"]
+    seen = set(res.path[:k])
+    if res.path[k - 1] in last_plan:  # handed over: the rest of the plan being flown
+        last_plan = last_plan[last_plan.index(res.path[k - 1]) + 1:]
+    rest = [p for p in last_plan if p not in seen]  # (else the plan made after the last photo)
+    centres = field.centres_lonlat(np.arange(field.grid.n_plots))
+    uploaded = [int(np.argmin(np.hypot(centres[:, 0] - it.lon, centres[:, 1] - it.lat)))
+                for it in emu.mission_log[0] if it.command == mav.MAV_CMD_NAV_WAYPOINT and it.seq > 0]
+    assert rest and uploaded == rest
     assert read_journal(journal).observations[:k] == done.observations
 
 

@@ -196,7 +196,7 @@ def build_mission(lat: ArrayLike, lon: ArrayLike, *, home: tuple[float, float, f
                   autopilot: str | Autopilot, altitude_m: float = 20.0, hold_s: float = 4.0,
                   camera: CameraAction = "auto", return_mode: ReturnMode = "rtl",
                   takeoff_pitch_deg: float = 15.0, takeoff: bool = True,
-                  int_frames: bool = False) -> list[MissionItem]:
+                  int_frames: bool = False, linger_s: float = 0.0) -> list[MissionItem]:
     """The survey as mission items (``mission_type`` MISSION) for one autopilot.
 
     Parameters
@@ -227,6 +227,12 @@ def build_mission(lat: ArrayLike, lon: ArrayLike, *, home: tuple[float, float, f
         a waypoint at the takeoff position, i.e. back over home.
     int_frames : bool
         Use the ``_INT`` frames (MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT).
+    linger_s : float
+        Loiter this long over the last survey point before the return (MAV_CMD_NAV_LOITER_TIME,
+        param1 seconds; ``role="linger"``; rotary wing only). A live ground station that uploads
+        each plan as it is made uses it so that the vehicle waits for the next plan instead of
+        heading home while it is being computed; the return stays the end of every plan, so a
+        vehicle that loses its ground station still comes home. Default 0: none (mission files).
 
     Returns
     -------
@@ -257,6 +263,7 @@ def build_mission(lat: ArrayLike, lon: ArrayLike, *, home: tuple[float, float, f
     if altitude_m <= 0:
         raise InputError(f"altitude_m must be above home (> 0), got {altitude_m!r}")
     hold_s = _finite("hold_s", hold_s, low=0.0)
+    linger_s = _finite("linger_s", linger_s, low=0.0)
     pitch = _finite("takeoff_pitch_deg", takeoff_pitch_deg, low=0.0)
     if camera not in CAMERA_ACTIONS:
         raise InputError(f"unknown camera action {camera!r}; use one of {', '.join(CAMERA_ACTIONS)}")
@@ -292,6 +299,9 @@ def build_mission(lat: ArrayLike, lon: ArrayLike, *, home: tuple[float, float, f
         elif trigger == "image-capture":  # all cameras, no interval, one image, capture number k + 1
             out.append(MissionItem(0, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_IMAGE_START_CAPTURE,
                                    param3=1.0, param4=float(k + 1), role="camera"))
+    if linger_s > 0 and ap.hovers and len(la):
+        out.append(MissionItem(0, rel, mavlink.MAV_CMD_NAV_LOITER_TIME, param1=linger_s, x=float(la[-1]),
+                               y=float(lo[-1]), z=altitude_m, role="linger"))
     if return_mode == "rtl":
         out.append(MissionItem(0, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, role="return"))
     else:

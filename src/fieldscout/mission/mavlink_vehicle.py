@@ -100,6 +100,10 @@ _MAV_AUTOPILOT_INVALID = 8
 _NOT_AUTOPILOTS = {_MAV_TYPE_GCS, 18, 26, 27, 30, 31, 32, 33, 34, 35, 36}  # GCS, onboard controller, camera...
 
 
+class _Landed(VehicleError):
+    """The vehicle landed and disarmed (its plan's own return) before fieldscout sent it on."""
+
+
 @dataclass(frozen=True)
 class Arrival:
     """One photographed plot: where and when the vehicle was confirmed over it.
@@ -199,6 +203,10 @@ class MavlinkVehicle(VehicleAccounts):
         mission and the first HEARTBEAT.
     arrive_timeout_s : float
         Longest wall-clock wait for one plot (a vehicle-time limit from the leg's length applies too).
+    linger_s : float
+        Each uploaded plan ends with a loiter of this long over its last plot, then the return: the
+        vehicle waits there for the next plan (while the loop decides) and still comes home alone
+        if fieldscout or the link stops.
     target_system, target_component : int, optional
         The autopilot's ids; default those of the first autopilot HEARTBEAT.
     discover_s : float
@@ -223,7 +231,7 @@ class MavlinkVehicle(VehicleAccounts):
                  launch_tolerance_m: float | None = None, timeout_s: float = 1.0, retries: int = 5,
                  link_timeout_s: float = 5.0, link_recover_s: float = 10.0, preflight_timeout_s: float = 30.0,
                  arm_wait_s: float = 120.0, land_timeout_s: float = 300.0, connect_timeout_s: float = 30.0,
-                 arrive_timeout_s: float = 600.0, target_system: int | None = None,
+                 arrive_timeout_s: float = 600.0, linger_s: float = 30.0, target_system: int | None = None,
                  target_component: int | None = None, discover_s: float = 1.0):
         from pymavlink.dialects.v20 import common as mav
 
@@ -252,6 +260,7 @@ class MavlinkVehicle(VehicleAccounts):
         self.link_timeout_s, self.link_recover_s = float(link_timeout_s), float(link_recover_s)
         self.preflight_timeout_s, self.arm_wait_s = float(preflight_timeout_s), float(arm_wait_s)
         self.land_timeout_s, self.arrive_timeout_s = float(land_timeout_s), float(arrive_timeout_s)
+        self.linger_s = float(linger_s)
         self._mav = mav
         self._launch_ll = self._centres([self._launch])[0]
 
@@ -644,10 +653,18 @@ class MavlinkVehicle(VehicleAccounts):
         def ours(msg: Any) -> bool:
             return int(getattr(msg, "mission_type", 0)) == mission_type and self._for_us(msg)
 
+        stalls = 0
         while True:
             msg = self._wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], self.timeout_s, ours)
             if msg is None:
-                return False  # the caller starts again with MISSION_COUNT
+                if last_seq is None or stalls >= 2 * self.retries:
+                    return False  # nothing requested yet (the count was lost): start again with MISSION_COUNT
+                # our item or its next request was lost: send the item again (the autopilot answers with
+                # the next request, or re-requests by itself after a second, MissionItemProtocol::update)
+                stalls += 1
+                self.resends += 1
+                self._send("mission_item_int", *items[last_seq].mission_item_int_args(*self.target))
+                continue
             if msg.get_type() == "MISSION_ACK":
                 if msg.type == m.MAV_MISSION_ACCEPTED:
                     if sent_last:
@@ -722,13 +739,13 @@ class MavlinkVehicle(VehicleAccounts):
         c = self._centres(plots)
         return build_mission(c[:, 0], c[:, 1], home=self.home, autopilot=self.autopilot, altitude_m=self.altitude_m,
                              hold_s=self.hold_s, camera=self.camera, return_mode=self.return_mode,  # type: ignore[arg-type]
-                             takeoff=takeoff, int_frames=True)
+                             takeoff=takeoff, int_frames=True, linger_s=self.linger_s)
 
     def _new_upload(self, plots: Sequence[int], takeoff: bool) -> _Upload:
         items = self._build(plots, takeoff)
         self._upload_items(items, self._mav.MAV_MISSION_TYPE_MISSION, "mission")
         self._generation += 1
-        returns = [it.seq for it in items if it.role in ("return", "land")]
+        returns = [it.seq for it in items if it.role in ("linger", "return", "land")]
         u = _Upload(items, [int(p) for p in plots], _survey_seqs(items), self._centres(plots),
                     returns[0] if returns else len(items), self._generation)
         self._upload = u
@@ -899,7 +916,14 @@ class MavlinkVehicle(VehicleAccounts):
             u, idx = self._upload, 0
             assert u is not None
         before_d, before_e = self._distance, self._energy
-        self._await(u, idx)
+        try:
+            self._await(u, idx)
+        except _Landed:  # the plan ran out (it ends with a return) while the loop was deciding
+            log.warning("the vehicle landed before plot %d: taking off again", plot)
+            self._take_off(u.plots[idx:])
+            u, idx = self._upload, 0
+            assert u is not None
+            self._await(u, idx)
         self._position = plot
         self._cursor = idx + 1
         return self._distance - before_d, self._energy - before_e
@@ -962,7 +986,9 @@ class MavlinkVehicle(VehicleAccounts):
         u = self._upload
         planned_return = u is not None and u.current >= u.return_seq
         if not self._armed:
-            raise VehicleError(f"the vehicle disarmed on the way to plot {plot}"
+            if self._rel_alt < 1.0:
+                raise _Landed(f"the vehicle landed on the way to plot {plot}")
+            raise VehicleError(f"the vehicle disarmed in the air on the way to plot {plot}"
                                f"{self._texts_since(time.monotonic() - 10)}")
         if self._mode in _IN_MISSION or (planned_return and self._mode in _RETURNING):
             return
@@ -974,7 +1000,16 @@ class MavlinkVehicle(VehicleAccounts):
                            "it; fieldscout sends no more commands")
 
     def hover_for_observation(self) -> float:
-        return self._charge_observation()  # the hold itself is part of the uploaded waypoint
+        """Book the photo just taken (the hold was part of the waypoint, already flown): it is
+        charged even if the measured flight left too little for it; the next leg then finds the
+        budget spent and sends the vehicle home."""
+        if not self.can_observe():
+            log.warning("the photo at plot %d cut into the return reserve (the flight measured longer than "
+                        "planned)", self._position)
+        self._observations += 1
+        joules = self.cost_model.energy_per_observation_j
+        self._energy += joules
+        return joules
 
     # ================================================================ return
     def _go_home(self, why: str) -> None:
@@ -998,7 +1033,7 @@ class MavlinkVehicle(VehicleAccounts):
                 self._command(m.MAV_CMD_NAV_RETURN_TO_LAUNCH)
             except AutopilotRefusedError as exc:
                 # refused because it is on the ground already? (the HEARTBEAT saying so may be late)
-                if self._wait_until(lambda: not self._armed, 1.5):
+                if self._rel_alt < 0.5 and self._wait_until(lambda: not self._armed, 1.5):
                     return
                 answers.append(str(exc).split(": ", 1)[-1])
                 self.resends += 1
@@ -1029,11 +1064,11 @@ class MavlinkVehicle(VehicleAccounts):
         if self._closed:
             return
         try:
+            self._recovering = True  # no link recovery inside the return: it is the last thing done
             if self._link_dead:  # one last short listen: the link may be back
                 self._link_dead = not self._wait_until(lambda: time.monotonic() - self._last_heard < 0.5,
                                                        min(self.link_recover_s, 2.0))
             if not self._link_dead:
-                self._recovering = True  # no second recovery inside the return
                 self.finish()
         finally:
             self._closed = True
