@@ -370,6 +370,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
             setattr(args, key, saved.get(key, getattr(args, key)))
     else:
         out = Path(args.out)
+        for flag, value in (("--field", args.field), ("--camera", args.camera)):
+            if not value:
+                raise InputError(f"fly needs {flag} (or --resume DIR)")
         if (out / "journal.jsonl").exists() and not (out / "summary.json").exists() and not args.force:
             raise InputError(f"{out} holds an unfinished mission: resume it with --resume {out}, "
                              "or pass --force to start over")
@@ -428,7 +431,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                      camera=args.camera_action, return_mode=args.return_mode, fence=args.fence,
                                      fence_margin_m=args.fence_margin, arm=args.arm,
                                      takeoff_battery_pct=args.takeoff_battery, min_battery_pct=args.min_battery,
-                                     link_timeout_s=args.link_timeout, target_system=args.system_id)
+                                     link_timeout_s=args.link_timeout, link_recover_s=2 * args.link_timeout,
+                                     target_system=args.system_id)
             with vehicle:
                 if sensor is None:
                     sensor = camera(field=geofield, vehicle=vehicle, n_classes=model.n_classes, options=camera_opts)
@@ -715,11 +719,13 @@ def make_parser() -> argparse.ArgumentParser:
     f.add_argument("--connect", required=True, metavar="LINK",
                    help="pymavlink link: udp:127.0.0.1:14550 (listen), tcp:HOST:PORT, /dev/ttyACM0, or "
                    "emulator[:ardupilot-copter|px4] for the built-in emulator")
-    f.add_argument("--field", required=True, help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf)")
+    f.add_argument("--field", help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf); needed unless "
+                   "--resume")
     f.add_argument("--bearing", type=_any_float, default=None,
                    help="tillage direction, degrees from north (default: the longest edge)")
-    f.add_argument("--camera", required=True, metavar="SPEC",
-                   help="the classifier: package.module:Class, a name of the fieldscout.cameras entry points, or "
+    f.add_argument("--camera", metavar="SPEC",
+                   help="the classifier (needed unless --resume): package.module:Class, a name of the "
+                   "fieldscout.cameras entry points, or "
                    "sim:TRUTH.npy[#INDEX] to read the classes from a truth file (trying it out)")
     f.add_argument("--camera-option", action="append", metavar="KEY=VALUE", default=[],
                    help="an option for the camera plug-in (repeat)")

@@ -1,0 +1,127 @@
+"""`fieldscout fly` against the emulator (in this process, on a free UDP port), its --resume, and the
+autopilot flags of `fieldscout mission`."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import fieldscout as fs
+from fieldscout.autopilot.emulator import Emulator, Faults, free_udp_port
+from fieldscout.mission import read_journal
+
+from .conftest import FAST, RING, home_of
+
+FLY = ["--budget", "100", "--hold", "1", "--altitude", "10", "--link-timeout", "2", "--n-goals", "5"]
+
+
+def cli(*args, cwd, timeout=240):
+    return subprocess.run([sys.executable, "-m", "fieldscout.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture
+def folder(tmp_path, field, launch):
+    (tmp_path / "f.geojson").write_text(json.dumps({"type": "Polygon", "coordinates": [RING]}))
+    model = fs.mrf.m1(field.grid, mask=field.mask)
+    np.save(tmp_path / "truth.npy", model.sample(1, seed=3).astype(np.int8))
+    return tmp_path
+
+
+def emulator(field, launch, **kw):
+    port = free_udp_port()
+    emu = Emulator(port, home_of(field, launch), **{**FAST, **kw})
+    emu.start()
+    return emu, f"udpin:127.0.0.1:{port}"
+
+
+def test_fly_against_the_emulator_writes_the_map_and_the_journal(folder, field, launch):
+    emu, link = emulator(field, launch, personality="px4")
+    try:
+        out = cli("fly", "--connect", link, "--field", "f.geojson", "--camera", "sim:truth.npy", "--out", "run",
+                  *FLY, cwd=folder)
+    finally:
+        emu.close()
+    assert out.returncode == 0, out.stderr
+    d = folder / "run"
+    for name in ("journal.jsonl", "summary.json", "trace.csv", "map.png", "map.tif", "map.tif.aux.xml",
+                 "map_prob.tif", "map.geojson", "mission.plan", "mission.waypoints"):
+        assert (d / name).exists(), name
+    s = json.loads((d / "summary.json").read_text())
+    assert s["observations"] >= 4 and s["vehicle"]["autopilot"] == "px4"
+    assert s["cost_model"] == "paper" and s["distance_m"] <= 100.0
+    journal = read_journal(d / "journal.jsonl")
+    assert len(journal.observations) == s["observations"]
+    assert journal.header["mission"]["cost_model"]["return_to_launch"] is True  # planned with the way home
+    assert journal.header["fly"]["camera"].startswith("sim:/")
+    plan = json.loads((d / "mission.plan").read_text())
+    assert plan["mission"]["firmwareType"] == 12 and plan["mission"]["plannedHomePosition"][2] == 152.0
+    assert emu.landed and not emu.armed and emu.uploads[1] == 1
+    assert "Traceback" not in out.stderr
+
+
+def test_fly_resumes_an_interrupted_flight(folder, field, launch):
+    emu, link = emulator(field, launch, faults=Faults(silent_after_reached=7))
+    try:
+        lost = cli("fly", "--connect", link, "--field", "f.geojson", "--camera", "sim:truth.npy", "--out", "run",
+                   *FLY, "--budget", "180", cwd=folder)
+    finally:
+        emu.close()
+    assert lost.returncode == 2 and "no MAVLink message" in lost.stderr and "--resume" in lost.stderr
+    assert "Traceback" not in lost.stderr
+    d = folder / "run"
+    k = len(read_journal(d / "journal.jsonl").observations)
+    assert k >= 1 and not (d / "summary.json").exists()
+    refused = cli("fly", "--connect", link, "--field", "f.geojson", "--camera", "sim:truth.npy", "--out", "run",
+                  *FLY, cwd=folder)
+    assert refused.returncode == 2 and "--resume" in refused.stderr
+    emu, link = emulator(field, launch)  # the vehicle back on the ground, a new link
+    try:
+        resumed = cli("fly", "--resume", "run", "--connect", link, cwd=folder)
+    finally:
+        emu.close()
+    assert resumed.returncode == 0, resumed.stderr
+    s = json.loads((d / "summary.json").read_text())
+    journal = read_journal(d / "journal.jsonl")
+    assert s["observations"] == len(journal.observations) > k
+    assert emu.landed
+
+
+def test_bad_fly_flags_are_one_line_exit_2(folder):
+    cases = [
+        ("fly", "--field", "f.geojson", "--camera", "sim:truth.npy"),  # no --connect
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "sim:truth.npy", "--altitude",
+         "0"),
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "no_such_module:Camera"),
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "no-such-camera"),
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "sim:truth.npy", "--crs",
+         "EPSG:999999"),
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "sim:truth.npy", "--autopilot",
+         "inav"),
+        ("mission", "--fence-margin", "-1"),
+        ("mission", "--return", "hover"),
+    ]
+    for args in cases:
+        out = cli(*args, cwd=folder, timeout=120)
+        lines = [x for x in out.stderr.strip().splitlines() if x.strip()]
+        assert out.returncode == 2 and len(lines) == 1 and "error" in lines[0], (args, out.stderr)
+
+
+def test_mission_writes_files_for_the_autopilot_asked_for(folder):
+    args = ["--field", "f.geojson", "--strategy", "lattice", "--budget", "150"]
+    out = cli("mission", *args, "--out", "px4", "--autopilot", "px4", "--home-alt", "150", "--altitude", "30",
+              "--hold", "2", "--fence", "none", cwd=folder)
+    assert out.returncode == 0, out.stderr
+    plan = json.loads((folder / "px4" / "mission.plan").read_text())
+    items = plan["mission"]["items"]
+    assert plan["mission"]["firmwareType"] == 12 and plan["mission"]["plannedHomePosition"][2] == 150.0
+    assert items[0]["command"] == 22 and items[0]["Altitude"] == 30.0 and plan["geoFence"]["polygons"] == []
+    for name in ("map.tif", "map_prob.tif", "map_northup.tif", "map.geojson", "mission.waypoints"):
+        assert (folder / "px4" / name).exists() and name in out.stdout, name
+    assert "warning" not in out.stderr
+    bare = cli("mission", *args, "--out", "bare", cwd=folder)
+    assert bare.returncode == 0, bare.stderr
+    warned = [x for x in bare.stderr.splitlines() if "--home-alt" in x]
+    assert len(warned) == 1 and "Warning" not in bare.stderr and "warnings.warn" not in bare.stderr
