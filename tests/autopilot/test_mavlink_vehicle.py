@@ -326,6 +326,11 @@ def test_the_pilot_taking_over_stops_fieldscout(field, launch):
         with pytest.raises(VehicleError, match="the pilot has it"):
             for p in plots[1:]:
                 uav.fly_to(p)
+        assert emu.wait(lambda e: e.mode == "LOITER", 5)
+        for again in (lambda: uav.fly_to(plots[-1]), lambda: uav.follow_plan(plots[3:])):  # a skip, a replan
+            with pytest.raises(VehicleError, match="the pilot has the vehicle"):
+                again()
         uav.close()
         assert commands(emu, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH) == []  # no fight over the controls
+        assert commands(emu, mav.MAV_CMD_MISSION_START) == [mav.MAV_RESULT_ACCEPTED]
         assert emu.mode == "LOITER" and emu.armed

@@ -869,6 +869,7 @@ class MavlinkVehicle(VehicleAccounts):
         if not self._started or not self._armed:
             self._ensure_flying(plots)
             return
+        self._check_mode(plots[0])  # never take the vehicle back from its pilot or its failsafe
         u = self._upload
         if u is not None and u.plots[self._cursor:] == plots:
             return
@@ -903,6 +904,8 @@ class MavlinkVehicle(VehicleAccounts):
                                       "the vehicle is returning to launch")
         if not self._started or not self._armed:
             self._ensure_flying([plot])
+        else:
+            self._check_mode(plot)  # never take the vehicle back from its pilot or its failsafe
         u = self._upload
         assert u is not None
         rest = u.plots[self._cursor:]
@@ -983,6 +986,8 @@ class MavlinkVehicle(VehicleAccounts):
 
     def _check_mode(self, plot: int) -> None:
         """The vehicle must still be flying the mission; say who took it away if not."""
+        if self._pilot_override:
+            raise VehicleError(f"the pilot has the vehicle (mode {self._mode}); fieldscout sends no more commands")
         u = self._upload
         planned_return = u is not None and u.current >= u.return_seq
         if not self._armed:
