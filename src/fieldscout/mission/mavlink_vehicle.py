@@ -374,7 +374,9 @@ class MavlinkVehicle(VehicleAccounts):
                            (m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1)):
             try:
                 self._command(m.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
-            except AutopilotRefusedError as exc:
+            except LinkLostError:
+                raise
+            except VehicleError as exc:  # refused, or an older firmware that does not answer it
                 log.warning("%s (its default rate is used)", exc)
 
     def _pump(self, timeout: float) -> Any:
