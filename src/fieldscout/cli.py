@@ -73,26 +73,80 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
                    help="prior MRF: the paper's isotropic m1 or anisotropic m2 (campaigns: a comma list; default m1)")
     p.add_argument("--rows", type=_positive_int, default=17, help="plot rows (default 17)")
     p.add_argument("--cols", type=_positive_int, default=25, help="plot columns (default 25)")
-    p.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=4,
-                   help="abundance classes K (default 4)")
+    p.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=None,
+                   help="abundance classes K (default: the K stored with --truth, else 4)")
     p.add_argument("--plot-size", type=_positive_float, default=3.0, help="plot side in metres (default 3)")
+
+
+def _add_prior_args(p: argparse.ArgumentParser) -> None:
+    """The prior's settings, shared by ``mission`` and ``fly``."""
+    p.add_argument("--learn", action=argparse.BooleanOptionalAction, default=None,
+                   help="re-estimate the prior's class frequencies and couplings from the photos at every (re)plan "
+                        "(default: on for real fields and survey tables (--truth, --field), off for fields sampled "
+                        "from the prior itself)")
+    p.add_argument("--prior", metavar="MAP",
+                   help="start from the prior fitted to a full map of this field (last season's survey: a truth "
+                        ".npz/.npy of the same grid)")
+    p.add_argument("--beta", type=_positive_float, default=None, help="m1: the coupling (default 2)")
+    p.add_argument("--beta-t", type=_positive_float, default=None, help="m2: coupling along rows (default 4)")
+    p.add_argument("--beta-o", type=_positive_float, default=None, help="m2: coupling across rows (default 1)")
+
+
+DEFAULT_CLASSES = 4
+
+
+def _model_options(args: argparse.Namespace) -> dict[str, float]:
+    opts: dict[str, float] = {}
+    beta, beta_t, beta_o = (getattr(args, k, None) for k in ("beta", "beta_t", "beta_o"))
+    if args.model == "m1" and beta is not None:
+        opts["beta"] = beta
+    if args.model == "m2":
+        if beta_t is not None:
+            opts["beta_t"] = beta_t
+        if beta_o is not None:
+            opts["beta_o"] = beta_o
+    wrong = [f for f, v, ok in (("--beta", beta, args.model == "m1"), ("--beta-t", beta_t, args.model == "m2"),
+                                ("--beta-o", beta_o, args.model == "m2")) if v is not None and not ok]
+    if wrong:
+        raise InputError(f"{wrong[0]} does not apply to --model {args.model}")
+    return opts
 
 
 #: Largest field fieldscout plans over (4 million plots: 1,800 ha of 3 m plots).
 MAX_PLOTS = 4_000_000
 
 
-def build_model(args: argparse.Namespace, shape: tuple[int, int] | None = None, geofield=None) -> PairwiseMRF:
+def build_model(args: argparse.Namespace, shape: tuple[int, int] | None = None, geofield=None,
+                mask: np.ndarray | None = None) -> PairwiseMRF:
+    """The prior: ``--model`` with its couplings, or the fit of ``--prior``'s full map, on the
+    field's grid (a boundary's, or ``shape``), plots outside ``mask`` absent."""
     if args.model not in MODELS:
         raise InputError(f"unknown --model {args.model!r}; choose from {', '.join(MODELS)}")
+    k = args.classes if args.classes is not None else DEFAULT_CLASSES
+    opts = _model_options(args)
     if geofield is not None:
-        return MODELS[args.model](geofield.grid, n_classes=args.classes, mask=geofield.mask)
-    rows, cols = shape if shape is not None else (args.rows, args.cols)
-    if rows * cols > MAX_PLOTS:
-        raise InputError(f"a {rows} x {cols} field has {rows * cols:,} plots; fieldscout plans over at most "
-                         f"{MAX_PLOTS:,}")
-    grid = FieldGrid(rows, cols, args.plot_size)
-    return MODELS[args.model](grid, n_classes=args.classes)
+        grid = geofield.grid
+        inside = geofield.mask if mask is None else geofield.mask & np.asarray(mask, dtype=bool).ravel()
+    else:
+        rows, cols = shape if shape is not None else (args.rows, args.cols)
+        if rows * cols > MAX_PLOTS:
+            raise InputError(f"a {rows} x {cols} field has {rows * cols:,} plots; fieldscout plans over at most "
+                             f"{MAX_PLOTS:,}")
+        grid = FieldGrid(rows, cols, args.plot_size)
+        inside = None if mask is None else np.asarray(mask, dtype=bool).ravel()
+    prior_map = getattr(args, "prior", None)
+    if prior_map:
+        from .fields import load_truth
+        from .mrf import fit_full_map
+
+        last = load_truth(prior_map, k)
+        if last.classes.shape[1:] != grid.shape:
+            raise InputError(f"--prior {prior_map}: its field is {last.classes.shape[1:]}, this one {grid.shape}")
+        known = np.asarray(last.mask).reshape(-1, *grid.shape)[0].ravel()
+        keep = known if inside is None else known & inside
+        model = fit_full_map(grid, np.where(last.classes[0] < 0, 0, last.classes[0]), keep, n_classes=k)
+        return model if inside is None else model.with_mask(inside)
+    return MODELS[args.model](grid, n_classes=k, mask=inside, **opts)
 
 
 def _load_geofield(args: argparse.Namespace):
@@ -100,7 +154,27 @@ def _load_geofield(args: argparse.Namespace):
         return None
     from .geo import load_field
 
-    return load_field(args.field, args.plot_size, args.bearing)
+    return load_field(args.field, args.plot_size, args.bearing, layer=getattr(args, "layer", None),
+                      crs=getattr(args, "crs", None))
+
+
+def _load_truth(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray | None]:
+    """``--truth``'s field number ``--index``: its classes (plots not surveyed as class 0) and its
+    mask (``None`` when every plot was surveyed); the stored K becomes ``args.classes``."""
+    from .fields import load_truth
+
+    truth = load_truth(args.truth, args.classes)
+    if not 0 <= args.index < truth.classes.shape[0]:
+        raise InputError(f"--index {args.index} is outside 0..{truth.classes.shape[0] - 1} for {args.truth}")
+    args.classes = truth.n_classes
+    classes = np.asarray(truth.classes[args.index], dtype=np.int64)
+    masks = np.asarray(truth.mask).reshape(-1, *classes.shape)
+    mask = masks[args.index if masks.shape[0] > 1 else 0]
+    if mask.all():
+        return classes, None
+    if not mask.any():
+        raise InputError(f"{args.truth}[{args.index}]: no plot of this field was surveyed")
+    return np.where(mask, classes, 0), mask
 
 def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
     """The classes (F, rows, cols) of a truth file (``.npz`` with its K, or a legacy ``.npy``).
@@ -180,7 +254,7 @@ class _Progress:
 #: The mission flags a journal header records, so that ``--resume`` rebuilds the same mission.
 _MISSION_FLAGS = ("model", "rows", "cols", "classes", "plot_size", "strategy", "cost_model", "budget", "seed",
                   "sampling_limit", "n_goals", "threshold_per_goal", "planner", "noise", "truth_source", "field",
-                  "bearing")
+                  "bearing", "learn", "prior", "beta", "beta_t", "beta_o", "truth_mask")
 
 
 def _mission_flags(args: argparse.Namespace) -> dict[str, Any]:
@@ -207,7 +281,9 @@ def _resume_flags(out: Path, args: argparse.Namespace):
 
 #: Every file a mission may write in its folder.
 MISSION_OUTPUTS = ("journal.jsonl", "truth.npy", "summary.json", "trace.csv", "truth.png", "map.png",
-                   "uncertainty.png", "path.png", "map.tif", "map.geojson", "mission.plan", "mission.waypoints")
+                   "uncertainty.png", "path.png", "map.tif", "map.tif.aux.xml", "map_prob.tif", "map_northup.tif",
+                   "map_northup.tif.aux.xml", "map_prob_northup.tif", "map.geojson", "mission.plan",
+                   "mission.waypoints")
 
 
 def _refuse_links(out: Path, names: Sequence[str]) -> None:
@@ -232,7 +308,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         contents = _resume_flags(out, args)
         truth = load_fields(out / "truth.npy", args.classes)[0].astype(np.int64)
         geofield = _load_geofield(args)
-        model = build_model(args, truth.shape, geofield)
+        truth_mask = None if args.truth_mask is None else np.asarray(args.truth_mask, dtype=bool)
+        model = build_model(args, truth.shape, geofield, truth_mask)
     else:
         out = Path(args.out)
         journal_path = out / "journal.jsonl"
@@ -244,18 +321,20 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         geofield = _load_geofield(args)
         if geofield is not None:
             args.rows, args.cols = geofield.grid.shape
+        truth_mask = None
         if args.truth is not None:
-            fields = load_fields(args.truth, args.classes)
-            if not 0 <= args.index < len(fields):
-                raise InputError(f"--index {args.index} is outside 0..{len(fields) - 1} for {args.truth}")
-            truth = fields[args.index].astype(np.int64)
+            truth, truth_mask = _load_truth(args)
             if geofield is not None and truth.shape != geofield.grid.shape:
                 raise InputError(f"--truth fields are {truth.shape} but the field's grid is {geofield.grid.shape}")
             args.rows, args.cols = truth.shape
             args.truth_source = f"{Path(args.truth).resolve()}[{args.index}]"
         else:
             args.truth_source = f"sampled from {args.model} with seed {args.seed}"
-        model = build_model(args, (args.rows, args.cols), geofield)
+        args.truth_mask = None if truth_mask is None else truth_mask.tolist()
+        if args.learn is None:  # a real field's frequencies and coupling are unknown: learn them
+            args.learn = args.truth is not None or geofield is not None
+        model = build_model(args, (args.rows, args.cols), geofield, truth_mask)
+        args.classes = model.n_classes  # the journal records the K flown, for --resume
         if args.truth is None:
             truth = model.sample(1, seed=args.seed)[0].astype(np.int64)
     # every setting is checked before anything in the output folder changes
@@ -263,7 +342,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         mission = Mission.from_config(contents.header["mission"])
     else:
         mission = Mission(args.strategy, _strategy_options(args), args.cost_model, args.budget, args.seed,
-                          sampling_limit=args.sampling_limit)
+                          sampling_limit=args.sampling_limit, learn=bool(args.learn))
     sensor = None
     if args.noise:
         sensor = NoisySensor.symmetric(truth, model.n_classes, args.noise, seed=args.seed)
@@ -385,13 +464,16 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     geofield = load_field(args.field, args.plot_size, args.bearing, layer=args.layer, crs=args.crs)
     args.rows, args.cols = geofield.grid.shape
     args.truth_source = f"camera {args.camera}"
+    if args.learn is None:  # a real field: its class frequencies and coupling are unknown
+        args.learn = True
     model = build_model(args, geofield.grid.shape, geofield)
+    args.classes = model.n_classes
     if contents is not None:
         mission = Mission.from_config(contents.header["mission"])
     else:  # a live vehicle keeps the way home whatever the model: so must the plans
         cm = get_cost_model(args.cost_model).with_return_reserve()
         mission = Mission(args.strategy, _strategy_options(args), cm, args.budget, args.seed,
-                          sampling_limit=args.sampling_limit)
+                          sampling_limit=args.sampling_limit, learn=bool(args.learn))
     sensor = None
     if kind == "sim":
         index = int(args.camera.partition("#")[2] or 0)
@@ -533,6 +615,7 @@ class _CampaignProgress:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
+    args.classes = DEFAULT_CLASSES if args.classes is None else args.classes
     import time
 
     from .experiments import run_campaign, write_report
@@ -683,6 +766,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("mission", help="fly a (simulated) field and map it (default: the paper's setting)")
     _add_model_args(m)
+    _add_prior_args(m)
     m.add_argument("--truth", help=".npy of fields to fly over (default: sample one from the model)")
     m.add_argument("--index", type=_nonneg_int, default=0, help="which field of --truth (default 0)")
     m.add_argument("--strategy", choices=list(STRATEGIES), default=DEFAULT_STRATEGY,
@@ -707,7 +791,7 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--resume", metavar="DIR", help="resume the interrupted mission journaled in DIR")
     m.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
     _add_autopilot_args(m)
-    m.set_defaults(func=_cmd_mission, truth_source=None)
+    m.set_defaults(func=_cmd_mission, truth_source=None, truth_mask=None)
 
     f = sub.add_parser("fly", help="fly a live MAVLink autopilot (ArduCopter, PX4) over a field and map it",
                        description="Fly a real multicopter (or the built-in emulator: --connect emulator) over a "
@@ -716,6 +800,7 @@ def make_parser() -> argparse.ArgumentParser:
                        "armed, taken off, and sent home at the end, on a low battery or budget, and when a lost "
                        "link comes back. See docs/flying.md.")
     _add_model_args(f)
+    _add_prior_args(f)
     f.add_argument("--connect", required=True, metavar="LINK",
                    help="pymavlink link: udp:127.0.0.1:14550 (listen), tcp:HOST:PORT, /dev/ttyACM0, or "
                    "emulator[:ardupilot-copter|px4] for the built-in emulator")
@@ -756,7 +841,7 @@ def make_parser() -> argparse.ArgumentParser:
     f.add_argument("--resume", metavar="DIR", help="resume the interrupted flight journaled in DIR")
     f.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
     _add_autopilot_args(f, live=True)
-    f.set_defaults(func=_cmd_fly, truth_source=None)
+    f.set_defaults(func=_cmd_fly, truth_source=None, truth_mask=None)
 
     c = sub.add_parser("campaign", help="run strategies on many fields (Dask) and tabulate like the paper")
     _add_model_args(c)

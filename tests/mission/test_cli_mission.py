@@ -72,7 +72,7 @@ def test_resume_after_kill_gives_the_uninterrupted_map(tmp_path, strategy):
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path):
-    np.save(tmp_path / "wrong.npy", np.full((1, 4, 4), 7, dtype=np.int8))
+    np.save(tmp_path / "wrong.npy", np.full((1, 4, 4), -3, dtype=np.int8))
     (tmp_path / "empty").mkdir()
     bad = tmp_path / "badjournal"
     bad.mkdir()
