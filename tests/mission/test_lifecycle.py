@@ -197,3 +197,38 @@ def test_compile_time_is_reported_apart_from_decisions(small):
     res = run_mission(truth, model, "replanning", "paper", 300.0)
     assert "compile_s" in res.summary and res.summary["compile_s"] >= 0.0
     assert res.summary["decision_ms_max"] < 2000
+
+
+def test_a_learned_mission_resumes_with_exactly_the_same_priors(small, tmp_path):
+    model, truth = small
+    full = run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True, journal=tmp_path / "j.jsonl",
+                       strategy_options={"n_goals": 4})
+    contents = read_journal(tmp_path / "j.jsonl")
+    learned = [p["prior"] for p in contents.plans if p["prior"]["name"] == "learned"]
+    assert learned, "the prior was never re-estimated"
+    assert full.summary["prior"] == learned[-1] and full.summary["learn"] is True
+    assert any(row["prior"] for row in full.trace)
+    cut = len(contents.observations) // 2
+    part = type(contents)(contents.header, contents.observations[:cut], [p for p in contents.plans if p["step"] < cut])
+    resumed = run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True, replay=part,
+                          strategy_options={"n_goals": 4})
+    assert resumed.path == full.path and resumed.summary["prior"] == full.summary["prior"]
+    # a journal whose priors differ from what this mission re-learns is not this mission's
+    forged = [dict(p) for p in part.plans]
+    last = next(i for i in range(len(forged) - 1, -1, -1) if forged[i]["prior"]["name"] == "learned")
+    forged[last] = {**forged[last], "prior": {**forged[last]["prior"], "beta_t": 9.0}}
+    with pytest.raises(JournalMismatchError, match="prior"):
+        run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True,
+                    replay=type(contents)(contents.header, part.observations, forged),
+                    strategy_options={"n_goals": 4})
+
+
+def test_learning_lifts_a_real_survey_field_above_its_commonest_class():
+    from fieldscout.fields import builtin
+
+    truth = builtin("weeds").classes[0].astype(np.int64)
+    model = fs.mrf.m1(fs.FieldGrid(*truth.shape))
+    share = np.bincount(truth.ravel()).max() / truth.size
+    fixed = run_mission(truth, model, "lattice", "energy", 60_000.0)
+    learned = run_mission(truth, model, "lattice", "energy", 60_000.0, learn=True)
+    assert fixed.summary["ces"] < share < learned.summary["ces"]

@@ -19,7 +19,7 @@ from .._io import open_output, read_text
 from ..errors import InputError, JournalMismatchError
 from .observers import ObservationEvent, PlanEvent
 
-__all__ = ["JOURNAL_VERSION", "Journal", "JournalContents", "JournalWriter", "read_journal"]
+__all__ = ["JOURNAL_VERSION", "Journal", "JournalContents", "JournalWriter", "ReplayedPlansCheck", "read_journal"]
 
 JOURNAL_VERSION = 2
 
@@ -125,24 +125,17 @@ def _is_number(v: object) -> bool:
 class JournalWriter:
     """A mission observer that journals each plan and observation as it happens.
 
-    On resume it is given what the journal already holds: the replayed events are not written
-    again, and each replayed plan's prior is compared with the journaled one (a resumed mission
-    must re-learn exactly the same parameters).
+    On resume it is given what the journal already holds, and does not write the replayed
+    events again (:class:`ReplayedPlansCheck` checks them).
     """
 
     def __init__(self, journal: Journal, replayed: JournalContents | None = None):
         self.journal = journal
         self.skip_observations = len(replayed.observations) if replayed else 0
-        self.old_plans = list(replayed.plans) if replayed else []
+        self.skip_plans = len(replayed.plans) if replayed else 0
 
     def on_plan(self, e: PlanEvent) -> None:
-        if e.index < len(self.old_plans):
-            old = self.old_plans[e.index]
-            if old.get("step") != e.step or old.get("prior") != e.prior:
-                raise JournalMismatchError(
-                    f"plan {e.index} of the journal was made after {old.get('step')} photos with prior "
-                    f"{old.get('prior')}; this mission plans after {e.step} with {e.prior}: "
-                    "it is not the journal of this mission")
+        if e.index < self.skip_plans:
             return
         self.journal.append({"type": "plan", "index": e.index, "step": e.step, "plots": list(e.plots),
                              "prior": e.prior})
@@ -155,3 +148,21 @@ class JournalWriter:
 
     def close(self) -> None:
         self.journal.close()
+
+
+class ReplayedPlansCheck:
+    """A mission observer that compares each re-made plan with the journaled one: a resumed
+    mission must plan after the same photos with exactly the same (re-learned) prior."""
+
+    def __init__(self, plans: list[dict[str, Any]]):
+        self.plans = plans
+
+    def on_plan(self, e: PlanEvent) -> None:
+        if e.index >= len(self.plans):
+            return
+        old = self.plans[e.index]
+        if old.get("step") != e.step or old.get("prior") != e.prior:
+            raise JournalMismatchError(
+                f"plan {e.index} of the journal was made after {old.get('step')} photos with prior "
+                f"{old.get('prior')}; this mission plans after {e.step} with {e.prior}: "
+                "it is not the journal of this mission")

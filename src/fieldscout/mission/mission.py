@@ -28,7 +28,7 @@ from ..mrf.model import PairwiseMRF
 from ..quality import ces, eps_per_plot
 from ..strategies import DEFAULT_STRATEGY, Strategy, make_strategy
 from ..validation import check_integer, check_number
-from .journal import Journal, JournalContents, JournalWriter
+from .journal import Journal, JournalContents, JournalWriter, ReplayedPlansCheck
 from .knowledge import Learner, MapKnowledge, PriorLearner, describe_prior
 from .loop import DecisionClock, MissionState, fly
 from .observers import Observers, TraceRecorder
@@ -256,6 +256,8 @@ class Mission:
             vehicle, sensor = replay.wrap(vehicle, sensor)
         trace = TraceRecorder(model.grid, t_true, inside, progress)
         watchers: list[object] = [trace, *observers]
+        if contents is not None and contents.plans:
+            watchers.insert(0, ReplayedPlansCheck(contents.plans))
         writer = None
         if journal is not None:
             jr = Journal(journal, resume=True) if contents is not None else Journal(
