@@ -25,7 +25,8 @@ ALLOWED = {
     "fields": {"grid"},
     "baselines": {"grid"},
     "data": set(),
-    "mission": {"grid", "costs", "mrf", "quality", "planning", "strategies", "geo", "autopilot", "plotting"},
+    "mission": {"grid", "costs", "mrf", "quality", "planning", "strategies", "geo", "autopilot", "plotting",
+                "baselines"},
     "experiments": {"grid", "costs", "mrf", "quality", "planning", "strategies", "geo", "autopilot", "plotting",
                     "mission", "fields", "baselines"},
 }

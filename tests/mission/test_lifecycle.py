@@ -201,26 +201,30 @@ def test_compile_time_is_reported_apart_from_decisions(small):
 
 def test_a_learned_mission_resumes_with_exactly_the_same_priors(small, tmp_path):
     model, truth = small
+    opts = {"n_goals": 4}
     full = run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True, journal=tmp_path / "j.jsonl",
-                       strategy_options={"n_goals": 4})
+                       strategy_options=opts)
     contents = read_journal(tmp_path / "j.jsonl")
-    learned = [p["prior"] for p in contents.plans if p["prior"]["name"] == "learned"]
-    assert learned, "the prior was never re-estimated"
-    assert full.summary["prior"] == learned[-1] and full.summary["learn"] is True
-    assert any(row["prior"] for row in full.trace)
-    cut = len(contents.observations) // 2
-    part = type(contents)(contents.header, contents.observations[:cut], [p for p in contents.plans if p["step"] < cut])
-    resumed = run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True, replay=part,
-                          strategy_options={"n_goals": 4})
-    assert resumed.path == full.path and resumed.summary["prior"] == full.summary["prior"]
+    assert len(contents.priors) >= 3, "the prior was hardly re-estimated"
+    assert all(r["prior"]["name"] == "learned" for r in contents.priors)
+    assert full.summary["prior"] == contents.priors[-1]["prior"] and full.summary["learn"] is True
+    assert sum(row["prior"] is not None for row in full.trace) >= len(contents.priors) - 1
+    for cut in (len(contents.observations) // 3, len(contents.observations) - 1):
+        part = type(contents)(contents.header, contents.observations[:cut],
+                              [p for p in contents.plans if p["step"] < cut],
+                              [r for r in contents.priors if r["step"] <= cut and not r["final"]])
+        resumed = run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True, replay=part,
+                              strategy_options=opts)
+        assert resumed.path == full.path and resumed.summary["prior"] == full.summary["prior"]
+        assert resumed.summary["ces"] == full.summary["ces"]
     # a journal whose priors differ from what this mission re-learns is not this mission's
-    forged = [dict(p) for p in part.plans]
-    last = next(i for i in range(len(forged) - 1, -1, -1) if forged[i]["prior"]["name"] == "learned")
-    forged[last] = {**forged[last], "prior": {**forged[last]["prior"], "beta_t": 9.0}}
+    cut = len(contents.observations) // 2
+    forged = [dict(r) for r in contents.priors if r["step"] <= cut and not r["final"]]
+    forged[-1] = {**forged[-1], "prior": {**forged[-1]["prior"], "beta_t": 9.0}}
+    part = type(contents)(contents.header, contents.observations[:cut],
+                          [p for p in contents.plans if p["step"] < cut], forged)
     with pytest.raises(JournalMismatchError, match="prior"):
-        run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True,
-                    replay=type(contents)(contents.header, part.observations, forged),
-                    strategy_options={"n_goals": 4})
+        run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True, replay=part, strategy_options=opts)
 
 
 def test_learning_lifts_a_real_survey_field_above_its_commonest_class():

@@ -17,7 +17,7 @@ from typing import Any
 
 from .._io import open_output, read_text
 from ..errors import InputError, JournalMismatchError
-from .observers import ObservationEvent, PlanEvent
+from .observers import ObservationEvent, PlanEvent, PriorEvent
 
 __all__ = ["JOURNAL_VERSION", "Journal", "JournalContents", "JournalWriter", "ReplayedPlansCheck", "read_journal"]
 
@@ -70,6 +70,7 @@ class JournalContents:
     header: dict[str, Any]
     observations: list[dict[str, Any]] = field(default_factory=list)
     plans: list[dict[str, Any]] = field(default_factory=list)
+    priors: list[dict[str, Any]] = field(default_factory=list)
 
 
 def read_journal(path: str | Path) -> JournalContents:
@@ -109,6 +110,10 @@ def read_journal(path: str | Path) -> JournalContents:
             if not _is_int(r.get("step")) or not isinstance(r.get("plots"), list):
                 raise InputError(f"{p}: line {number}: plan record is malformed")
             out.plans.append(r)
+        elif kind == "prior":
+            if not _is_int(r.get("step")) or not isinstance(r.get("prior"), dict):
+                raise InputError(f"{p}: line {number}: prior record is malformed")
+            out.priors.append(r)
         else:
             raise InputError(f"{p}: line {number}: unknown record type {kind!r}")
     return out
@@ -133,6 +138,9 @@ class JournalWriter:
         self.journal = journal
         self.skip_observations = len(replayed.observations) if replayed else 0
         self.skip_plans = len(replayed.plans) if replayed else 0
+        # a final prior is learned again when the mission goes on: only mid-flight ones are skipped
+        self.skip_priors = len([r for r in replayed.priors if not r.get("final")]) if replayed else 0
+        self._priors = 0
 
     def on_plan(self, e: PlanEvent) -> None:
         if e.index < self.skip_plans:
@@ -146,6 +154,13 @@ class JournalWriter:
         self.journal.append({"type": "observation", "step": e.step, "plot": e.plot, "observed": e.observed,
                              "expected": e.expected, "distance_m": e.distance_m, "energy_j": e.energy_j})
 
+    def on_prior(self, e: PriorEvent) -> None:
+        if not e.final:
+            self._priors += 1
+            if self._priors <= self.skip_priors:
+                return
+        self.journal.append({"type": "prior", "step": e.step, "final": e.final, "prior": e.prior})
+
     def close(self) -> None:
         self.journal.close()
 
@@ -154,8 +169,21 @@ class ReplayedPlansCheck:
     """A mission observer that compares each re-made plan with the journaled one: a resumed
     mission must plan after the same photos with exactly the same (re-learned) prior."""
 
-    def __init__(self, plans: list[dict[str, Any]]):
+    def __init__(self, plans: list[dict[str, Any]], priors: list[dict[str, Any]] | None = None):
         self.plans = plans
+        self.priors = [r for r in (priors or []) if not r.get("final")]
+        self._n_priors = 0
+
+    def on_prior(self, e: PriorEvent) -> None:
+        if e.final:
+            return
+        i = self._n_priors
+        self._n_priors += 1
+        if i < len(self.priors) and (self.priors[i].get("step") != e.step or self.priors[i].get("prior") != e.prior):
+            raise JournalMismatchError(
+                f"the journal re-estimated the prior after {self.priors[i].get('step')} photos as "
+                f"{self.priors[i].get('prior')}; this mission after {e.step} as {e.prior}: "
+                "it is not the journal of this mission")
 
     def on_plan(self, e: PlanEvent) -> None:
         if e.index >= len(self.plans):

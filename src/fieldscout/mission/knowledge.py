@@ -31,13 +31,13 @@ Learner = Callable[[PairwiseMRF, dict[int, int], dict[int, NDArray[np.float64]]]
 
 class PriorLearner:
     """Re-estimates the prior's class frequencies and couplings from every photo so far
-    (:func:`fieldscout.mrf.fit_parameters`), warm-started from its previous fit.
+    (:func:`fieldscout.mrf.fit_parameters`), started from its previous estimate.
 
-    A fit is made at a (re)plan once ``min_photos`` photos are in and the photos have grown by
-    ``growth`` (a fraction) since the last fit, at least one: a strategy that plans after every
-    photo (greedy) then re-estimates about 25 times in 120 photos instead of 120, and each fit
-    sees noticeably more evidence than the last. The sequence of fits depends on the photos
-    only, so a resumed mission re-learns exactly the same parameters.
+    A fit is due once ``min_photos`` photos are in and the photos have grown by ``growth`` (a
+    fraction, at least one photo) since the last fit: 8, 10, 13, 17, 22, 28, 35, 44, 55, 69...
+    photos with the defaults (fewer than 8 photos tell too little), about nine fits in a 60-photo
+    mission, each on noticeably more evidence than the last. The sequence of fits depends on the
+    photos only, so a resumed mission re-learns exactly the same parameters.
 
     Parameters
     ----------
@@ -49,7 +49,7 @@ class PriorLearner:
         Default the start model's form (the paper's linear one).
     """
 
-    def __init__(self, prior: ParameterPrior | None = None, *, min_photos: int = 5, growth: float = 0.1,
+    def __init__(self, prior: ParameterPrior | None = None, *, min_photos: int = 8, growth: float = 0.25,
                  pair_form: str | None = None):
         self.prior = prior
         self.min_photos = int(min_photos)
@@ -59,20 +59,22 @@ class PriorLearner:
         self.last_n = 0
         self.fits = 0
 
+    def due(self, n_photos: int) -> bool:
+        return n_photos >= self.min_photos and n_photos >= self.last_n + max(1, math.ceil(self.growth * self.last_n))
+
     def __call__(self, model: PairwiseMRF, observed: dict[int, int],
                  likelihoods: dict[int, NDArray[np.float64]]) -> PairwiseMRF:
-        n = len(observed) + len(likelihoods)
-        due = n >= self.min_photos and n >= self.last_n + max(1, math.ceil(self.growth * self.last_n))
-        if not due:
-            return model
-        warm: FitResult | PairwiseMRF | MRFParameters = self.last if self.last is not None else model
+        # the previous parameters start the next fit, but not its kept BP and grid states: a chain
+        # of such warm fits drifted from what a fresh fit of the same photos gives (larvae field,
+        # 10 fits to 67 photos: u1 +0.20 against -0.25, the map CES 0.29 against 0.58)
+        warm: PairwiseMRF | MRFParameters = self.last.parameters if self.last is not None else model
         options: dict[str, Any] = {}
         if self.prior is not None:
             options["prior"] = self.prior
         if self.pair_form is not None:
             options["pair_form"] = self.pair_form
         self.last = fit_parameters(model, observed, likelihoods=likelihoods, warm_start=warm, **options)
-        self.last_n = n
+        self.last_n = len(observed) + len(likelihoods)
         self.fits += 1
         return self.last.model
 
@@ -116,15 +118,28 @@ class MapKnowledge:
             self.posterior = self.posterior.observe(likelihoods={plot: likelihood}, local_half=LOCAL_UPDATE_HALF)
         return self.posterior
 
-    def relearn(self) -> dict[str, Any] | None:
-        """Re-estimate the prior from every photo so far (when learning); return its parameters."""
-        if self.learner is None:
+    @property
+    def n_photos(self) -> int:
+        return len(self.posterior.observed) + len(self.posterior.likelihoods)
+
+    def learner_behind(self) -> bool:
+        """Whether photos came in since the learner's last fit."""
+        return self.learner is not None and getattr(self.learner, "last_n", -1) != self.n_photos
+
+    def relearn(self, force: bool = False) -> dict[str, Any] | None:
+        """Re-estimate the prior from every photo so far when the learner says a fit is due (or
+        ``force``); return the new prior's parameters, ``None`` when nothing changed."""
+        if self.learner is None or self.n_photos == 0:
+            return None
+        due = getattr(self.learner, "due", None)
+        if not force and due is not None and not due(self.n_photos):
             return None
         post = self.posterior
         model = self.learner(self.model, dict(post.observed), dict(post.likelihoods))
-        if model is not self.model:
-            self.model = model
-            self.posterior = infer(model, post.observed, likelihoods=post.likelihoods, warm_start=post)
+        if model is self.model:
+            return None
+        self.model = model
+        self.posterior = infer(model, post.observed, likelihoods=post.likelihoods, warm_start=post)
         return describe_prior(self.model)
 
 

@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 
 from ..costs import CostModel, affordable
 from ..strategies import MissionView, Strategy
-from .knowledge import MapKnowledge
-from .observers import ObservationEvent, Observers, PlanEvent
+from .knowledge import MapKnowledge, describe_prior
+from .observers import ObservationEvent, Observers, PlanEvent, PriorEvent
 from .vehicle import PlanFollower, Sensor, Vehicle
 
 __all__ = ["STOP_BUDGET", "STOP_LIMIT", "STOP_NOTHING_LEFT", "MissionState", "camera_matrix", "fly"]
@@ -125,12 +125,13 @@ def fly(strategy: Strategy, state: MissionState, observers: Observers, clock: De
     """Fly the mission to its end (Algorithms 1-2); return why it stopped."""
     strategy.start(state.view())
     plans = 0
+    knowledge = state.knowledge
     while not state.at_limit:
         with clock:                                        # Algorithm 1: plan from what is known
-            prior = state.knowledge.relearn()
             plan = strategy.next_plots(state.view())
         if not plan:
             break                                          # no plan: the mission is over
+        prior = describe_prior(knowledge.model) if knowledge.learner is not None else None
         observers.on_plan(PlanEvent(plans, len(state.path), tuple(plan), prior, clock.pending))
         state.follow(plan)
         flown = False
@@ -143,8 +144,11 @@ def fly(strategy: Strategy, state: MissionState, observers: Observers, clock: De
             seen = state.photograph(plot)
             with clock:
                 state.learn(plot, seen)
+                relearnt = knowledge.relearn()             # the field's own frequencies and coupling
                 replan = strategy.observed(state.view(), plot, seen, expected)
             observers.on_observation(state.event(plot, seen, expected, clock.lap(), strategy.replans, plans))
+            if relearnt is not None:
+                observers.on_prior(PriorEvent(len(state.path), relearnt))
             flown = True
             if replan:
                 log.info("replan after %d photos (%s)", len(state.path), strategy.name)
@@ -152,6 +156,9 @@ def fly(strategy: Strategy, state: MissionState, observers: Observers, clock: De
         plans += 1
         if not flown:
             break
+    final = knowledge.relearn(force=True) if knowledge.learner is not None and knowledge.learner_behind() else None
+    if final is not None:                                  # the map from every photo's evidence
+        observers.on_prior(PriorEvent(len(state.path), final, final=True))
     if state.at_limit:
         reason = STOP_LIMIT
     elif not state.any_affordable():

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._io import array_fingerprint
+from ..baselines import commonest_class_map, nearest_neighbour_map, true_commonest_share
 from ..costs import CostModel, get_cost_model
 from ..errors import InputError, JournalMismatchError
 from ..mrf.belief_propagation import Posterior
@@ -256,8 +257,8 @@ class Mission:
             vehicle, sensor = replay.wrap(vehicle, sensor)
         trace = TraceRecorder(model.grid, t_true, inside, progress)
         watchers: list[object] = [trace, *observers]
-        if contents is not None and contents.plans:
-            watchers.insert(0, ReplayedPlansCheck(contents.plans))
+        if contents is not None and (contents.plans or contents.priors):
+            watchers.insert(0, ReplayedPlansCheck(contents.plans, contents.priors))
         writer = None
         if journal is not None:
             jr = Journal(journal, resume=True) if contents is not None else Journal(
@@ -333,6 +334,12 @@ class Mission:
             "decision_ms_max": round(1e3 * float(np.max(decisions)), 3) if decisions else 0.0,
             "stop_reason": stop_reason,
         }
+        if truth is not None and state.path:
+            seen = dict(zip(state.path, (r["observed"] for r in trace.rows), strict=True))
+            for label, est in (("commonest", commonest_class_map(grid, seen, k.model.n_classes, inside)),
+                               ("nearest_neighbour", nearest_neighbour_map(grid, seen, inside))):
+                summary[f"baseline_{label}_ces"] = round(ces(est, truth, inside), 6)
+            summary["true_commonest_share"] = round(true_commonest_share(truth, inside), 6)
         summary["learn"] = k.learner is not None
         summary["prior"] = describe_prior(k.model)
         if k.learner is not None:
@@ -352,7 +359,8 @@ def _contents(resume: JournalContents | Sequence[dict[str, Any]] | None) -> Jour
     if not records:
         return None
     return JournalContents({}, [r for r in records if r.get("type", "observation") == "observation"],
-                           [r for r in records if r.get("type") == "plan"])
+                           [r for r in records if r.get("type") == "plan"],
+                           [r for r in records if r.get("type") == "prior"])
 
 
 def run_mission(

@@ -18,7 +18,8 @@ from ..grid import FieldGrid
 from ..mrf.belief_propagation import Posterior
 from ..quality import ces, eps_per_plot
 
-__all__ = ["TRACE_COLUMNS", "MissionObserver", "ObservationEvent", "Observers", "PlanEvent", "TraceRecorder"]
+__all__ = ["TRACE_COLUMNS", "MissionObserver", "ObservationEvent", "Observers", "PlanEvent", "PriorEvent",
+           "TraceRecorder"]
 
 TRACE_COLUMNS = ("step", "plot", "row", "col", "observed", "expected", "truth", "distance_m", "energy_j",
                  "budget_left", "replans", "ces", "eps_per_plot", "compute_s", "prior")
@@ -37,6 +38,15 @@ class PlanEvent:
     plots: tuple[int, ...]
     prior: dict[str, Any] | None
     compute_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class PriorEvent:
+    """The prior was re-estimated from the first ``step`` photos (``final``: at the mission's end)."""
+
+    step: int
+    prior: dict[str, Any]
+    final: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,6 +74,8 @@ class MissionObserver(Protocol):
 
     def on_observation(self, event: ObservationEvent) -> None: ...
 
+    def on_prior(self, event: PriorEvent) -> None: ...
+
     def on_stop(self, reason: str) -> None: ...
 
 
@@ -85,6 +97,9 @@ class Observers:
     def on_observation(self, event: ObservationEvent) -> None:
         self._emit("on_observation", event)
 
+    def on_prior(self, event: PriorEvent) -> None:
+        self._emit("on_prior", event)
+
     def on_stop(self, reason: str) -> None:
         self._emit("on_stop", reason)
 
@@ -103,13 +118,14 @@ class TraceRecorder:
         self.inside = inside
         self.on_row = on_row
         self.rows: list[dict[str, Any]] = []
-        self._prior: dict[str, Any] | None = None
-        self._prior_pending = False
+        self.final_prior: dict[str, Any] | None = None
 
-    def on_plan(self, event: PlanEvent) -> None:
-        if event.prior is not None:
-            self._prior = event.prior
-            self._prior_pending = True
+    def on_prior(self, event: PriorEvent) -> None:
+        """A re-estimated prior goes on the row of the photo it was learned after."""
+        if event.final:
+            self.final_prior = event.prior
+        elif self.rows and self.rows[-1]["step"] == event.step - 1:
+            self.rows[-1]["prior"] = event.prior
 
     def on_observation(self, e: ObservationEvent) -> None:
         r, c = self.grid.rowcol(e.plot)
@@ -119,9 +135,6 @@ class TraceRecorder:
             "budget_left": round(e.budget_left, 6), "replans": e.replans, "ces": None, "eps_per_plot": None,
             "compute_s": round(e.compute_s, 6), "prior": None,
         }
-        if self._prior_pending:  # the prior a plan was made with, on its first photo
-            row["prior"] = self._prior
-            self._prior_pending = False
         if self.truth is not None:
             est = e.posterior.map()
             row["truth"] = int(self.truth[e.plot])

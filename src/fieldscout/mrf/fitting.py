@@ -25,6 +25,7 @@ Bethe evidence alone overestimates the coupling from few photos.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from collections.abc import Callable, Mapping
@@ -180,6 +181,13 @@ class ParameterPrior:
     * Class potentials: ``class_pseudo_counts`` pseudo-photos per class on the independent-plot
       class frequencies ``softmax(log_unary)`` (a symmetric Dirichlet), shrinking toward equal
       class potentials.
+    * ``exclude_ordered``: couplings at which the free BP of the model orders (several fixed
+      points, in each of which one class takes the whole field) are excluded from the estimator's
+      grid. No survey field is ordered, but from 10-30
+      scattered photos the prequential likelihood otherwise sometimes lands there (measured on
+      the larvae field: the map painted one class, CES 0.27 where the commonest class scores
+      0.55). On the linear 4-class model BP orders beyond beta ~ 2.5 isotropic, or beta_t 5.8 with
+      beta_o 1.
 
     See ``docs/learning.md`` for why these widths.
     """
@@ -189,6 +197,7 @@ class ParameterPrior:
     anisotropy_sd: float = 1.0
     class_pseudo_counts: float = 2.0
     unequal_classes_prob: float = 0.5
+    exclude_ordered: bool = True
 
     def __post_init__(self) -> None:
         for name in ("beta", "coupling_sd", "anisotropy_sd"):
@@ -204,6 +213,7 @@ class ParameterPrior:
         if not 0 < q <= 1:
             raise InputError(f"prior unequal_classes_prob must lie in (0, 1], got {q!r}")
         object.__setattr__(self, "unequal_classes_prob", q)
+        object.__setattr__(self, "exclude_ordered", bool(self.exclude_ordered))
 
     def log_density(self, z: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
         """Log prior (up to a constant), its gradient and Hessian in ``z = (u_1.., log bt, log bo)``."""
@@ -543,6 +553,37 @@ def _grid_log_prior(prior: ParameterPrior, betas: NDArray) -> NDArray:
     s = 0.5 * (z[:, 0] + z[:, 1])
     a = 0.5 * (z[:, 0] - z[:, 1])
     return -0.5 * s * s / prior.coupling_sd**2 - 0.5 * a * a / prior.anisotropy_sd**2
+
+
+#: Side of the square field on which the ordering of the free BP is probed.
+ORDER_PROBE = 25
+#: The free BP is ordered when it has several fixed points: started from messages tilted toward
+#: different classes it ends on mean class marginals that differ by more than this.
+ORDER_GAP = 0.05
+
+
+@functools.lru_cache(maxsize=32)
+def _ordered_couplings(k: int, pair_form: str, betas: tuple[tuple[float, float], ...]) -> tuple[bool, ...]:
+    """For each (beta_t, beta_o): whether the free BP of the family (uniform classes) is ordered:
+    it has several fixed points, one per class that takes the field, so that messages tilted 5 %
+    toward different classes (the extremes and the middle) end on different marginals."""
+    from .belief_propagation import infer, uniform_messages
+
+    grid = FieldGrid(ORDER_PROBE, ORDER_PROBE)
+    tilts = sorted({0, k - 1, (k - 1) // 2, k // 2})
+    out = []
+    for bt, bo in betas:
+        model = parametric(grid, (0.0,) * k, bt, bo, pair_form)  # type: ignore[arg-type]
+        ends = []
+        for cls in tilts:
+            tilted = uniform_messages(grid, k).copy()
+            tilted[..., cls] *= 1.05
+            tilted /= tilted.sum(axis=-1, keepdims=True)
+            ends.append(infer(model, warm_start=tilted, on_nonconvergence="ignore", max_iters=2000)
+                        .marginals.mean(axis=0))
+        gap = max(float(np.abs(a - b).max()) for a in ends for b in ends)
+        out.append(gap > ORDER_GAP)
+    return tuple(out)
 
 
 def _base(layout: _Layout, u: NDArray) -> NDArray:
@@ -932,6 +973,11 @@ def fit_parameters(
         lik1 = _refine(log_axis, loglik1.reshape(n_axis, n_axis))[1]
         fine_betas = np.exp(np.stack(np.meshgrid(fine, fine, indexing="ij"), axis=-1).reshape(-1, 2))
         log_prior = _grid_log_prior(prior, fine_betas)
+        if prior.exclude_ordered:  # BP's ordered phase: see ParameterPrior
+            ordered = np.asarray(_ordered_couplings(k, start.pair_form, tuple(map(tuple, betas.tolist()))))
+            nearest = np.rint((np.arange(fine.size)) / REFINE).astype(int)
+            coarse = ordered.reshape(n_axis, n_axis)[nearest[:, None], nearest[None, :]].ravel()
+            log_prior = np.where(coarse, -np.inf, log_prior)
         if alpha == 0 or q == 1:  # improper class prior or no choice: always learn
             log_post = np.stack([np.full(log_prior.shape, -np.inf), lik1.ravel() + log_prior], axis=1)
         else:
