@@ -77,7 +77,7 @@ class MissionState:
         k = self.knowledge
         return MissionView(self.grid, k.model, k.posterior, self.vehicle.position, self.vehicle.launch,
                            self.vehicle.remaining_budget, self.cost_model, self.max_observations, self.rng,
-                           tuple(self.path), self.camera)
+                           tuple(self.path), self.camera, k.learner is not None)
 
     def can_observe(self, plot: int) -> bool:
         """Inside the field, not yet seen, and the leg, the photo and the way home still fit."""

@@ -48,6 +48,9 @@ class MissionView:
         Plots observed so far, in order.
     camera : ndarray (K, K) or None
         ``camera[y, k] = P(the camera reports y | true class k)``; ``None`` for an exact camera.
+    learning : bool
+        Whether the mission re-estimates its prior from the photos (the prior at take-off is then
+        a guess, not knowledge).
     """
 
     grid: FieldGrid
@@ -61,6 +64,7 @@ class MissionView:
     rng: np.random.Generator
     observations: tuple[int, ...] = ()
     camera: NDArray[np.float64] | None = None
+    learning: bool = False
 
     @property
     def n_observed(self) -> int:

@@ -79,12 +79,17 @@ class Survey(StrategyBase):
         exceeds this (after at least two photos).
     samples : int
         Fields sampled from the prior to score the portfolio.
+    learning_share : float
+        When the mission learns its prior, the portfolio (scored under a prior that is only a
+        guess) is skipped: the best systematic design for this share of the budget is flown
+        first, and the rest is planned against the prior learned from its photos.
     """
 
     name = "survey"
 
     def __init__(self, shares: tuple[float, ...] = (1.0, 0.7, 0.0), objectives: tuple[str, ...] = OBJECTIVES,
-                 replan_every: int = 8, max_replans: int = 12, surprise: float = 1.0, samples: int = 16):
+                 replan_every: int = 8, max_replans: int = 12, surprise: float = 1.0, samples: int = 16,
+                 learning_share: float = 0.5):
         self.shares = tuple(check_number(s, "share", minimum=0.0, maximum=1.0) for s in shares)
         if not self.shares:
             raise InputError("survey needs at least one design share")
@@ -98,6 +103,8 @@ class Survey(StrategyBase):
         self.max_replans = check_integer(max_replans, "max_replans", minimum=1)
         self.surprise = check_number(surprise, "surprise", minimum=0.0)
         self.samples = check_integer(samples, "samples", minimum=1)
+        self.learning_share = check_number(learning_share, "learning_share", minimum=0.0, maximum=1.0,
+                                           include_minimum=False)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, view: MissionView) -> None:
@@ -108,6 +115,7 @@ class Survey(StrategyBase):
         self.deviation_ = 0.0
         self.cadence_ = self.replan_every
         self.values_: tuple | None = None
+        self.in_design_ = False
 
     @property
     def replans(self) -> int:
@@ -124,12 +132,28 @@ class Survey(StrategyBase):
     def next_plots(self, view: MissionView) -> list[int]:
         if view.left_to_observe <= 0:
             return []
-        if self.choice_ is None:
+        if self.choice_ is None and view.learning:
+            # the prior at take-off is a guess: fly a systematic design for part of the budget
+            # first (it spreads the photos the prior is learned from), then plan the rest
+            # against the prior learned from them
+            share = self.learning_share
+            part_slots = view.left_to_observe if view.cost_model.budget_per_observation > 0 else max(
+                1, int(view.left_to_observe * share))
+            chosen = best_design(view.model, view.cost_model, view.remaining_budget * share, view.position,
+                                 view.launch, part_slots, samples=self.samples)
+            objective = "sectors" if view.cost_model.budget_per_observation == 0 else "coverage"
+            self.choice_ = SurveyChoice(share, chosen.name, objective, (), tuple(chosen.plots),
+                                        float(chosen.expected_ces), ())
+            self.committed_ = []
+            plan = list(chosen.plots)
+            self.in_design_ = True  # flown whole: no re-plan until it is done
+        elif self.choice_ is None:
             self.choice_ = choose_survey(view, self.shares, self.objectives, self.samples)
             self.committed_ = list(self.choice_.committed)
             plan = list(self.choice_.plots)
             self.cadence_ = max(self.replan_every, -(-len(plan) // self.max_replans))
         else:
+            self.in_design_ = False
             plan = self._replan(view)
         self.since_plan_ = 0
         self.deviation_ = 0.0
@@ -154,11 +178,12 @@ class Survey(StrategyBase):
         plan = plan_coverage(values, view.grid, view.cost_model, budget=view.remaining_budget, start=view.position,
                              launch=view.launch, slots=view.left_to_observe,
                              objective=self.choice_.objective, committed=committed)  # type: ignore[arg-type]
+        self.cadence_ = max(self.replan_every, -(-len(plan.plots) // self.max_replans))
         return list(plan.plots)
 
     def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
         assert self.choice_ is not None
-        if self.choice_.objective is None:
+        if self.choice_.objective is None or self.in_design_:
             return False
         self.since_plan_ += 1
         self.deviation_ += abs(int(observed) - int(expected))
