@@ -23,10 +23,11 @@ ALLOWED = {
     "geo": {"grid", "mrf", "autopilot"},
     "plotting": {"grid"},
     "fields": {"grid"},
+    "baselines": {"grid"},
     "data": set(),
     "mission": {"grid", "costs", "mrf", "quality", "planning", "strategies", "geo", "autopilot", "plotting"},
     "experiments": {"grid", "costs", "mrf", "quality", "planning", "strategies", "geo", "autopilot", "plotting",
-                    "mission", "fields"},
+                    "mission", "fields", "baselines"},
 }
 
 
