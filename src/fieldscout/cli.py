@@ -331,46 +331,92 @@ class _CampaignProgress:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
+    import re
     import time
 
+    from ._io import FolderLock
     from .experiments import run_campaign, write_report
+    from .fields import builtin, load_truth
     from .mission import get_cost_model
-    from .strategies import STRATEGIES
+    from .strategies import format_strategy_spec, parse_strategy_spec, split_strategy_specs
 
-    strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
-    for s in strategies:
-        if s not in STRATEGIES:
-            raise InputError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
+    # every setting is checked before the campaign folder is touched
+    strategies = [format_strategy_spec(*parse_strategy_spec(s)) for s in split_strategy_specs(args.strategies)]
+    if not strategies:
+        raise InputError("--strategies names no strategy")
     models = [m.strip() for m in args.model.split(",") if m.strip()]
+    if not models:
+        raise InputError("--model names no model")
     for m in models:
         if m not in MODELS:
             raise InputError(f"unknown model {m!r}; choose from {', '.join(MODELS)}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fields = {}
-    if args.truth is not None:
-        if len(models) != 1:
-            raise InputError("--truth gives the fields of one model: name exactly one --model")
-        fields[models[0]] = load_fields(args.truth, args.classes).astype(np.int64)
-    else:
-        for i, m in enumerate(models):
-            model = MODELS[m](FieldGrid(args.rows, args.cols, args.plot_size), n_classes=args.classes)
-            fields[m] = model.sample(args.count, seed=args.seed + 7919 * i).astype(np.int64)
-            np.save(out / f"fields-{m}.npy", fields[m].astype(np.int8))
     cm = get_cost_model(args.cost_model)
-    budget = cm.default_budget if args.budget is None else args.budget
-    progress = _CampaignProgress(out / "results.sqlite")
-    t0 = time.perf_counter()
-    store = run_campaign(fields, strategies, out, cost_model=cm.name, budget=budget, seed=args.seed,
-                         plot_size=args.plot_size, n_classes=args.classes, sampling_limit=args.sampling_limit,
-                         noise=args.noise, workers=args.workers, scheduler=args.scheduler, progress=progress)
-    progress.close()
-    records = store.records()
-    store.close()
-    written = write_report(records, out, strategies=strategies, budget=budget, cost_model=cm.name, fields=fields,
-                           plot_size=args.plot_size, n_classes=args.classes, noise=args.noise)
-    print(f"{len(records)} missions in {time.perf_counter() - t0:.0f} s; wrote "
-          f"{', '.join(p.name for p in written)} to {out}")
+    budgets = None
+    if args.budgets is not None:
+        if args.budget is not None:
+            raise InputError("give --budget or --budgets, not both")
+        try:
+            budgets = [float(b) for b in args.budgets.split(",") if b.strip()]
+        except ValueError:
+            raise InputError(f"--budgets takes comma-separated numbers, got {args.budgets!r}") from None
+        if not budgets or any(not np.isfinite(b) or b < 0 for b in budgets):
+            raise InputError(f"--budgets takes comma-separated numbers >= 0, got {args.budgets!r}")
+    fields: dict[str, Any] = {}
+    if args.truth:
+        # real fields: each keeps its grid, K (stored; --classes only for a legacy .npy) and mask,
+        # and is flown under every --model
+        for item in (x.strip() for spec in args.truth for x in spec.split(",")):
+            if not item:
+                continue
+            if item.startswith("builtin:"):
+                name = item.split(":", 1)[1]
+                truth = builtin(name)
+            else:
+                path = Path(item)
+                legacy = False
+                try:
+                    with open(path, "rb") as fh:
+                        legacy = fh.read(6) == b"\x93NUMPY"
+                except OSError:
+                    pass  # load_truth names the fault
+                truth = load_truth(path, args.classes if legacy else None)
+                name = re.sub(r"[^\w.+-]", "_", path.stem).lstrip("._-") or "field"
+            base, k = name, 2
+            while name in fields:
+                name, k = f"{base}-{k}", k + 1
+            fields[name] = truth
+        if not fields:
+            raise InputError("--truth names no field")
+        priors: list[str] | None = models
+    else:
+        classes = 4 if args.classes is None else args.classes
+        if args.rows * args.cols > MAX_PLOTS:
+            raise InputError(f"a {args.rows} x {args.cols} field has {args.rows * args.cols:,} plots; fieldscout "
+                             f"plans over at most {MAX_PLOTS:,}")
+        for i, m in enumerate(models):
+            model = MODELS[m](FieldGrid(args.rows, args.cols, args.plot_size), n_classes=classes)
+            fields[m] = model.sample(args.count, seed=args.seed + 7919 * i).astype(np.int64)
+        priors = None
+    out = Path(args.out)
+    budget = None if budgets is not None else (cm.default_budget if args.budget is None else args.budget)
+    classes = 4 if args.classes is None else args.classes
+    with FolderLock(out, "campaign folder"):
+        progress = _CampaignProgress(out / "results.sqlite")
+        t0 = time.perf_counter()
+        try:
+            store = run_campaign(fields, strategies, out, models=priors, cost_model=cm.name, budget=budget,
+                                 budgets=budgets, launches=args.launches, seed=args.seed, plot_size=args.plot_size,
+                                 n_classes=classes, sampling_limit=args.sampling_limit, noise=args.noise,
+                                 workers=args.workers, scheduler=args.scheduler, progress=progress, lock=False)
+        finally:
+            progress.close()
+        records = store.records()
+        store.close()
+        written = write_report(records, out, strategies=strategies, budget=budget, budgets=budgets,
+                               cost_model=cm.name, fields=fields, plot_size=args.plot_size, n_classes=classes,
+                               noise=args.noise, launches=args.launches, per_field=bool(args.truth))
+    n = sum(1 for r in records if r["strategy"] in set(strategies))
+    print(f"{n} missions in {time.perf_counter() - t0:.0f} s; wrote {', '.join(p.name for p in written)} to {out}")
     return 0
 
 
@@ -506,15 +552,28 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
     m.set_defaults(func=_cmd_mission, truth_source=None)
 
-    c = sub.add_parser("campaign", help="run strategies on many fields (Dask) and tabulate like the paper")
+    c = sub.add_parser("campaign", help="run strategies on many fields (Dask) and tabulate like the paper",
+                       description="Fly every strategy on every field, from every launch point, at every budget "
+                       "(each its own mission), on Dask; resumable. Writes tables.md/.csv (overall and, for "
+                       "--truth fields, per field), quality_at_budget.csv, checkpoints.csv, fields.csv and figures.")
     _add_model_args(c)
-    c.set_defaults(model="m1")
-    c.add_argument("--truth", help=".npy of fields (F, rows, cols) for one model (default: sample --count)")
+    c.set_defaults(model="m1", classes=None)
+    c.add_argument("--truth", action="append", metavar="FILE[,FILE...]",
+                   help="real fields instead of sampled ones: .npz truth files (their stored K and mask), legacy "
+                   ".npy arrays (F, rows, cols) (K = --classes) or builtin:NAME (builtin:larvae,builtin:weeds); "
+                   "each field keeps its grid and is flown under every --model")
     c.add_argument("--count", type=_positive_int, default=150, help="fields per model when sampling (150)")
     c.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
-    c.add_argument("--strategies", default=",".join(STRATEGIES), help="comma-separated (default: all)")
+    c.add_argument("--strategies", default=",".join(STRATEGIES),
+                   help="comma-separated strategy specs, NAME or NAME(key=value,...), e.g. "
+                   "\"lattice(rule=densest-whole),replanning(n_goals=21),random\" (default: all, default options)")
     c.add_argument("--cost-model", choices=list(COST_MODELS), default="paper")
     c.add_argument("--budget", type=_nonneg_float, default=None, help="flight budget (default 4500 m / 60000 J)")
+    c.add_argument("--budgets", default=None, metavar="B1,B2,...",
+                   help="several budgets, each flown as its own mission (e.g. 600,1000,1500,4500)")
+    c.add_argument("--launches", default="default", metavar="RULE",
+                   help="launch points per field: default (the bottom-left corner), corners (the four corners), "
+                   "random:N (N seeded random plots); nearest plot inside the field")
     c.add_argument("--sampling-limit", type=_fraction, default=0.5, help="stop at this fraction observed (0.5)")
     c.add_argument("--noise", type=_error_rate, default=0.0,
                    help="camera error rate: a wrong (adjacent) class with this probability (default 0)")

@@ -1,8 +1,21 @@
-"""Campaigns of fields x strategies on Dask, their resumable store, tables and figures."""
+"""Campaigns of fields x launch points x budgets x strategies on Dask, their resumable store,
+tables and figures."""
 
-from .campaign import CHECKPOINTS, MissionSpec, run_campaign, run_one
-from .report import checkpoint_rows, quality_at_budget, write_report
-from .store import ResultStore
+from .campaign import (
+    CHECKPOINTS,
+    LAUNCH_RULES,
+    TIMING_KEYS,
+    CampaignField,
+    MissionSpec,
+    campaign_fields,
+    launch_plots,
+    mission_seed,
+    run_campaign,
+    run_one,
+)
+from .report import checkpoint_rows, quality_at_budget, reference_strategy, table_rows, write_report
+from .store import KEY, ResultStore, record_key
 
-__all__ = ["CHECKPOINTS", "MissionSpec", "ResultStore", "checkpoint_rows", "quality_at_budget", "run_campaign",
-           "run_one", "write_report"]
+__all__ = ["CHECKPOINTS", "KEY", "LAUNCH_RULES", "TIMING_KEYS", "CampaignField", "MissionSpec", "ResultStore",
+           "campaign_fields", "checkpoint_rows", "launch_plots", "mission_seed", "quality_at_budget", "record_key",
+           "reference_strategy", "run_campaign", "run_one", "table_rows", "write_report"]

@@ -1,79 +1,305 @@
-"""Campaigns: every strategy on every field, as independent missions on Dask, resumable.
+"""Campaigns: every strategy on every field, from every launch point, at every budget, as
+independent missions on Dask, resumable.
 
-``run_campaign`` skips the missions its store already holds, runs the others on a Dask
-``LocalCluster`` (one single-threaded worker process per core), on an existing scheduler, or
-in-process (``workers=1``), and writes each result to the store as it arrives.
+A campaign flies the product
+
+    field sets x fields x launch points x budgets x priors x strategies
+
+and keys each mission's record by ``(strategy, model, field_set, field, launch, budget)`` in its
+:class:`~fieldscout.experiments.store.ResultStore`. ``run_campaign`` checks the settings against
+the store first (and refuses a folder holding another campaign before writing anything), skips
+the missions the store already holds, runs the others on a Dask ``LocalCluster`` (one
+single-threaded worker process per core), on an existing scheduler, or in-process
+(``workers=1``), and writes each record as it arrives.
+
+Fields
+    A *field set* is a name and either an array ``(F, rows, cols)`` of classes (every plot
+    known, K = ``n_classes``; what ``fieldscout generate`` samples), or a
+    :class:`~fieldscout.fields.TruthFields` with its own K and mask (real survey fields). Plots
+    outside the mask are outside the model (``mask=``): never flown, never scored.
+Priors
+    ``models=None``: each set is flown under the model it is named after (sampled sets
+    ``"m1"``, ``"m2"``). Otherwise every set is flown under every named model, built on that
+    field's grid with that field's K and mask.
+Launch points (``launches``)
+    ``"default"``: the bottom-left corner (the nearest plot inside the mask), as the paper;
+    ``"corners"``: the four corners (bottom-left, bottom-right, top-left, top-right), each the
+    nearest plot inside the mask, duplicates dropped; ``"random:N"``: N distinct plots inside
+    the mask drawn uniformly.
+Seeds (explicit, so that a campaign is reproducible and its strategies paired)
+    The mission seed of field ``f`` of the ``s``-th set from launch ``l`` is
+    ``SeedSequence(seed, spawn_key=(s, f, 0, l)).generate_state(1)[0]``, the same for every
+    strategy, budget and prior (a random design and a noisy camera draw alike across them);
+    ``random:N`` launch points are drawn with ``default_rng(SeedSequence(seed, spawn_key=(s, f, 1)))``.
+Budgets
+    Each budget is flown as its own mission (a strategy planning for 4500 m flies differently
+    when given 1000 m).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import os
+import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
+from .._io import FolderLock, save_npy
+from ..baselines import baseline_curves, true_commonest_share
 from ..errors import InputError
+from ..fields import TruthFields
 from ..grid import FieldGrid
-from ..mission import get_cost_model, run_mission
+from ..mission import Mission, get_cost_model
 from ..mrf import MODELS
-from ..strategies import STRATEGIES
+from ..strategies import format_strategy_spec, parse_strategy_spec
+from ..validation import check_integer, check_number
 from .store import ResultStore
 
-__all__ = ["CHECKPOINTS", "MissionSpec", "run_campaign", "run_one"]
+__all__ = ["CHECKPOINTS", "LAUNCH_RULES", "REPORT_FILES", "STORE_FILES", "TIMING_KEYS", "CampaignField",
+           "MissionSpec", "campaign_fields", "launch_plots", "mission_seed", "run_campaign", "run_one"]
 
 log = logging.getLogger(__name__)
 
 #: Sampled fractions at which the map is scored, as in the paper's tables.
 CHECKPOINTS = tuple(round(0.05 * i, 2) for i in range(11))
+#: The ``launches`` rules.
+LAUNCH_RULES = ("default", "corners", "random:N")
+#: Summary entries that measure the machine, not the mission: kept apart in ``record["timing"]``
+#: so that two runs of one campaign give identical records otherwise.
+TIMING_KEYS = ("compute_s", "compile_s", "wall_s", "decision_ms_median", "decision_ms_max")
+
+
+@dataclass(frozen=True)
+class CampaignField:
+    """One truth field of a campaign (plain data).
+
+    Attributes
+    ----------
+    field_set : str
+        Name of the set it belongs to.
+    index : int
+        Its index in the set.
+    classes : ndarray of int8, shape (rows, cols)
+        Classes 0..K-1, -1 outside the mask.
+    n_classes : int
+        K.
+    """
+
+    field_set: str
+    index: int
+    classes: NDArray[np.int8]
+    n_classes: int
+
+    @property
+    def mask(self) -> NDArray[np.bool_]:
+        return self.classes >= 0
+
+    @property
+    def label(self) -> str:
+        return f"{self.field_set}[{self.index}]"
 
 
 @dataclass(frozen=True)
 class MissionSpec:
-    """One mission of a campaign (plain data: it travels to Dask workers)."""
+    """One mission of a campaign (plain data: it travels to Dask workers).
+
+    ``strategy`` is the canonical strategy spec (:func:`~fieldscout.strategies.format_strategy_spec`);
+    ``truth`` holds -1 on plots outside the mask.
+    """
 
     strategy: str
     model: str
+    field_set: str
     field: int
-    truth: np.ndarray
+    launch: int
+    launch_plot: int
+    truth: NDArray[np.int8]
+    n_classes: int
     cost_model: str
     budget: float
     seed: int
     plot_size: float
-    n_classes: int
     sampling_limit: float
     noise: float = 0.0
 
+    @property
+    def key(self) -> tuple[str, str, str, int, int, float]:
+        return (self.strategy, self.model, self.field_set, self.field, self.launch, self.budget)
+
 
 def run_one(spec: MissionSpec) -> dict[str, Any]:
-    """Fly one mission and reduce it to a record: checkpoints and the quality/distance curve."""
-    from ..mission import NoisySensor
+    """Fly one mission and reduce it to a record: its key, summary, quality curves and path.
 
-    grid = FieldGrid(*spec.truth.shape, spec.plot_size)
-    model = MODELS[spec.model](grid, n_classes=spec.n_classes)
-    sensor = (NoisySensor.symmetric(spec.truth, spec.n_classes, spec.noise, seed=spec.seed)
-              if spec.noise else None)
-    res = run_mission(spec.truth, model, spec.strategy, spec.cost_model, spec.budget, spec.seed,
-                      sampling_limit=spec.sampling_limit, sensor=sensor)
-    prior = model.posterior().map()
+    ``curve`` holds one entry per observation (index 0: before the first): observations,
+    distance_m, energy_j, replans, ces and eps_per_plot of the MRF map, and ``commonest_ces``
+    / ``nn_ces`` of the two baselines drawn from the same photos (``None`` before the first).
+    """
+    from ..mission import NoisySensor
     from ..quality import ces, eps_per_plot
 
+    name, options = parse_strategy_spec(spec.strategy)
+    classes = np.asarray(spec.truth)
+    inside = classes >= 0
+    grid = FieldGrid(*classes.shape, spec.plot_size)
+    model = MODELS[spec.model](grid, n_classes=spec.n_classes, mask=None if inside.all() else inside.ravel())
+    truth = np.where(inside, classes, 0).astype(np.int64)  # plots outside are never flown nor scored
+    sensor = (NoisySensor.symmetric(truth, spec.n_classes, spec.noise, seed=spec.seed) if spec.noise else None)
+    mission = Mission(name, options, spec.cost_model, spec.budget, spec.seed, launch=spec.launch_plot,
+                      sampling_limit=spec.sampling_limit)
+    res = mission.fly(model, truth, sensor=sensor)
+    prior = model.posterior().map()
+    base = baseline_curves(grid, res.path, [r["observed"] for r in res.trace], truth, spec.n_classes, model.mask)
     curve = {
         "observations": [0] + [r["step"] + 1 for r in res.trace],
         "distance_m": [0.0] + [r["distance_m"] for r in res.trace],
         "energy_j": [0.0] + [r["energy_j"] for r in res.trace],
         "replans": [0] + [r["replans"] for r in res.trace],
-        "ces": [ces(prior, spec.truth, model.mask)] + [r["ces"] for r in res.trace],
-        "eps_per_plot": [eps_per_plot(prior, spec.truth, model.mask)] + [r["eps_per_plot"] for r in res.trace],
+        "ces": [round(ces(prior, truth, model.mask), 6)] + [r["ces"] for r in res.trace],
+        "eps_per_plot": [round(eps_per_plot(prior, truth, model.mask), 6)] + [r["eps_per_plot"] for r in res.trace],
+        **base,
     }
-    return {"strategy": spec.strategy, "model": spec.model, "field": spec.field, "summary": res.summary,
-            "curve": curve, "path": res.path, "launch": res.launch, "n_plots": grid.n_plots, "noise": spec.noise}
+    summary = {k: v for k, v in res.summary.items() if k not in TIMING_KEYS}
+    timing = {k: res.summary[k] for k in TIMING_KEYS if k in res.summary}
+    return {"strategy": spec.strategy, "model": spec.model, "field_set": spec.field_set, "field": spec.field,
+            "launch": spec.launch, "budget": spec.budget, "launch_plot": res.launch, "summary": summary,
+            "timing": timing, "curve": curve, "path": res.path, "n_plots": int(model.mask.sum()),
+            "grid": [grid.rows, grid.cols], "n_classes": spec.n_classes, "noise": spec.noise,
+            "true_commonest_ces": round(true_commonest_share(truth, model.mask), 6)}
 
 
+# ------------------------------------------------------------------ fields
+def campaign_fields(fields: Mapping[str, ArrayLike | TruthFields], n_classes: int = 4) -> list[CampaignField]:
+    """The campaign's fields, set by set in the mapping's order, checked.
+
+    Parameters
+    ----------
+    fields : mapping set name -> array (F, rows, cols) or TruthFields
+        Arrays hold classes 0..``n_classes``-1 on every plot; :class:`TruthFields` bring their
+        own K and mask.
+    n_classes : int
+        K of the array sets.
+
+    Raises
+    ------
+    InputError
+        An empty mapping, a bad set name, an array that is not (F, rows, cols) integer classes in
+        0..K-1.
+    """
+    if not isinstance(fields, Mapping) or not fields:
+        raise InputError("a campaign needs at least one set of fields")
+    out: list[CampaignField] = []
+    for name, value in fields.items():
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][\w.+-]*", name):
+            raise InputError(f"field set name {name!r}: use letters, digits and . _ + - (it names files)")
+        if isinstance(value, TruthFields):
+            k = value.n_classes
+            arr = np.where(value.mask, value.classes, -1).astype(np.int8)
+        else:
+            k = check_integer(n_classes, "n_classes", minimum=2)
+            a = np.asarray(value)
+            if a.ndim == 2:
+                a = a[None]
+            if a.ndim != 3 or 0 in a.shape or not np.issubdtype(a.dtype, np.integer):
+                raise InputError(f"{name} fields must be integer classes of shape (F, rows, cols), got "
+                                 f"{a.dtype} {a.shape}")
+            if a.min() < 0 or a.max() >= k:
+                raise InputError(f"{name} fields must hold classes 0..{k - 1}, found {a.min()}..{a.max()}")
+            arr = a.astype(np.int8)
+        for i in range(arr.shape[0]):
+            out.append(CampaignField(name, i, arr[i], int(k)))
+    return out
+
+
+def fields_fingerprint(fields: Sequence[CampaignField]) -> str:
+    """SHA-256 of every field's set name, index, K, shape, classes and mask, in order: the same
+    fields in another order are another campaign (their seeds and keys differ)."""
+    h = hashlib.sha256()
+    for f in fields:
+        h.update(repr((f.field_set, f.index, f.n_classes, f.classes.shape)).encode())
+        h.update(np.ascontiguousarray(f.classes, dtype=np.int8).tobytes())  # -1 marks the mask
+    return h.hexdigest()
+
+
+# ----------------------------------------------------------------- launches
+def parse_launches(rule: str) -> str:
+    """The canonical ``launches`` rule, or an :class:`InputError`."""
+    text = str(rule).strip().lower()
+    if text in ("default", "corners"):
+        return text
+    m = re.fullmatch(r"random:(\d+)", text)
+    if m is None or int(m.group(1)) < 1:
+        raise InputError(f"launches must be default, corners or random:N (N >= 1), got {rule!r}")
+    return f"random:{int(m.group(1))}"
+
+
+def _nearest_inside(grid: FieldGrid, inside: NDArray[np.bool_], plot: int) -> int:
+    if inside[plot]:
+        return plot
+    cand = np.flatnonzero(inside)
+    return int(cand[np.argmin(grid.distance_m(plot, cand, "euclidean"))])  # argmin: lowest index on ties
+
+
+def launch_plots(mask: ArrayLike, rule: str, rng: np.random.Generator | None = None) -> list[int]:
+    """The launch plots of one field under ``rule`` (see the module docstring).
+
+    Parameters
+    ----------
+    mask : array of bool, (rows, cols)
+        Plots inside the field.
+    rule : {"default", "corners", "random:N"}
+    rng : numpy.random.Generator, optional
+        Draws the ``random:N`` plots (required for that rule).
+
+    Examples
+    --------
+    >>> launch_plots(np.ones((3, 4), bool), "corners")
+    [8, 11, 0, 3]
+    """
+    m = np.asarray(mask, dtype=bool)
+    if m.ndim != 2 or not m.any():
+        raise InputError("a launch needs a (rows, cols) mask with a plot inside")
+    rule = parse_launches(rule)
+    rows, cols = m.shape
+    grid = FieldGrid(rows, cols)
+    inside = m.ravel()
+    if rule == "default":
+        return [_nearest_inside(grid, inside, (rows - 1) * cols)]
+    if rule == "corners":
+        out: list[int] = []
+        for corner in ((rows - 1) * cols, rows * cols - 1, 0, cols - 1):
+            p = _nearest_inside(grid, inside, corner)
+            if p not in out:
+                out.append(p)
+        return out
+    n = int(rule.split(":")[1])
+    cand = np.flatnonzero(inside)
+    if n > cand.size:
+        raise InputError(f"launches {rule}: the field has only {cand.size} plots inside")
+    if rng is None:
+        raise InputError("launches random:N needs a generator")
+    return [int(p) for p in rng.choice(cand, size=n, replace=False)]
+
+
+def mission_seed(seed: int, set_no: int, field: int, launch: int) -> int:
+    """The seed of every mission on field ``field`` of set number ``set_no`` from launch
+    ``launch`` (module docstring)."""
+    ss = np.random.SeedSequence(seed, spawn_key=(set_no, field, 0, launch))
+    return int(ss.generate_state(1, np.uint32)[0])
+
+
+def _launch_rng(seed: int, set_no: int, field: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(set_no, field, 1)))
+
+
+# ----------------------------------------------------------------- running
 def _client(workers: int, scheduler: str | None):
     from dask.distributed import Client, LocalCluster
 
@@ -89,13 +315,64 @@ def _client(workers: int, scheduler: str | None):
     return Client(cluster), cluster
 
 
+def _budgets(cost_model: str, budget: float | None, budgets: Sequence[float] | None) -> list[float]:
+    cm = get_cost_model(cost_model)
+    if budgets is not None:
+        if budget is not None:
+            raise InputError("give one budget or a list of budgets, not both")
+        if isinstance(budgets, str | bytes) or not isinstance(budgets, Sequence) or not budgets:
+            raise InputError(f"budgets must be a non-empty list of numbers, got {budgets!r}")
+        values = [check_number(b, "each budget", minimum=0.0) for b in budgets]
+        if len(set(values)) != len(values):
+            raise InputError(f"budgets repeat a value: {list(budgets)}")
+        return sorted(values)
+    return [cm.default_budget if budget is None else check_number(budget, "budget", minimum=0.0)]
+
+
+def _strategy_specs(strategies: Sequence[str]) -> list[str]:
+    if isinstance(strategies, str) or not strategies:
+        raise InputError("strategies must be a non-empty list of strategy specs")
+    specs = [format_strategy_spec(*parse_strategy_spec(s)) for s in strategies]
+    if len(set(specs)) != len(specs):
+        raise InputError(f"a strategy is named twice: {', '.join(specs)}")
+    return specs
+
+
+def _config_difference(previous: Mapping[str, Any], config: Mapping[str, Any]) -> str:
+    keys = sorted(set(previous) | set(config))
+    diff = [k for k in keys if json.dumps(previous.get(k), sort_keys=True) != json.dumps(config.get(k), sort_keys=True)]
+    parts = []
+    for k in diff:
+        if k == "fields":
+            parts.append("other fields")
+        else:
+            parts.append(f"{k} {previous.get(k)!r} there, {config.get(k)!r} now")
+    return "; ".join(parts)
+
+
+def _refuse_links(out: Path, names: Sequence[str]) -> None:
+    for name in names:
+        if (out / name).is_symlink():
+            raise InputError(f"{out / name} is a symbolic link; fieldscout does not write through links")
+
+
+#: What a campaign writes in its folder: the store, and the report (:func:`write_report`); a
+#: planted symbolic link among them is refused before anything is flown or written.
+STORE_FILES = ("results.sqlite", "results.sqlite-wal", "results.sqlite-shm", "results.sqlite-journal")
+REPORT_FILES = ("checkpoints.csv", "tables.csv", "quality_at_budget.csv", "fields.csv", "tables.md",
+                "quality_vs_distance.png", "path_example.png")
+
+
 def run_campaign(
-    fields: dict[str, np.ndarray],
+    fields: Mapping[str, ArrayLike | TruthFields],
     strategies: Sequence[str],
     out: str | Path,
     *,
+    models: Sequence[str] | None = None,
     cost_model: str = "paper",
     budget: float | None = None,
+    budgets: Sequence[float] | None = None,
+    launches: str = "default",
     seed: int = 0,
     plot_size: float = 3.0,
     n_classes: int = 4,
@@ -104,68 +381,151 @@ def run_campaign(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: Callable[[int, int, float], None] | None = None,
+    lock: bool = True,
 ) -> ResultStore:
     """Run (or finish) a campaign; return its store.
 
     Parameters
     ----------
-    fields : dict model name -> array (F, rows, cols)
-    strategies : names from :data:`fieldscout.strategies.STRATEGIES`
-    out : folder of the store (``results.sqlite``) and of the tables written later
-    noise : camera error rate (:meth:`NoisySensor.symmetric`); 0 = the paper's exact camera
-    workers : Dask worker processes (default: one per core); 1 runs in this process
-    scheduler : address of an existing Dask scheduler instead of a local cluster
-    progress : called with (done, total, elapsed seconds) as missions finish
+    fields : mapping set name -> array (F, rows, cols) or TruthFields
+        See the module docstring (:func:`campaign_fields`).
+    strategies : sequence of str
+        Strategy specs, e.g. ``"lattice(rule=densest-whole)"``
+        (:func:`~fieldscout.strategies.parse_strategy_spec`); records are keyed by the canonical spec.
+    out : path
+        Folder of the store (``results.sqlite``), of a copy of the fields (``fields-<set>.npy``,
+        -1 outside the mask) and of the tables written later.
+    models : sequence of str, optional
+        Priors flown on every set; default: the model each set is named after.
+    cost_model : "paper" or "energy"
+    budget, budgets : optional
+        One budget (default: the cost model's), or several, each flown as its own mission.
+    launches : {"default", "corners", "random:N"}
+    seed : int
+        Seeds the missions and random launch points (module docstring).
+    plot_size : float
+        Side of a plot in metres (every field).
+    n_classes : int
+        K of the fields given as arrays.
+    noise : float
+        Camera error rate (:meth:`NoisySensor.symmetric`); 0 = the paper's exact camera.
+    workers : int, optional
+        Dask worker processes (default: one per core); 1 runs in this process.
+    scheduler : str, optional
+        Address of an existing Dask scheduler instead of a local cluster.
+    progress : callable, optional
+        Called with (done, total, elapsed seconds) as missions finish.
+    lock : bool
+        Hold the folder's lock while running (pass ``False`` when the caller holds it).
+
+    Raises
+    ------
+    InputError
+        A bad setting, or a folder that holds a campaign with other settings (nothing in the
+        folder is changed then), or that another command is writing.
     """
-    for s in strategies:
-        if s not in STRATEGIES:
-            raise InputError(f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}")
-    for m, arr in fields.items():
-        if m not in MODELS:
-            raise InputError(f"unknown model {m!r}; choose from {', '.join(MODELS)}")
-        if arr.ndim != 3 or arr.min() < 0 or arr.max() >= n_classes:
-            raise InputError(f"{m} fields must be (F, rows, cols) with classes 0..{n_classes - 1}")
-    if not 0 <= noise < 1:
+    specs_s = _strategy_specs(strategies)
+    flist = campaign_fields(fields, n_classes)
+    set_names = list(dict.fromkeys(f.field_set for f in flist))
+    if models is None:
+        bad = [s for s in set_names if s not in MODELS]
+        if bad:
+            raise InputError(f"field set {bad[0]!r} names no model: pass models (choose from {', '.join(MODELS)})")
+        priors = {s: [s] for s in set_names}
+    else:
+        if isinstance(models, str) or not models:
+            raise InputError("models must be a non-empty list of model names")
+        for m in models:
+            if m not in MODELS:
+                raise InputError(f"unknown model {m!r}; choose from {', '.join(MODELS)}")
+        priors = {s: list(dict.fromkeys(models)) for s in set_names}
+    if isinstance(noise, bool) or not isinstance(noise, int | float) or not 0 <= noise < 1:
         raise InputError(f"noise must lie in [0, 1), got {noise!r}")
     cm = get_cost_model(cost_model)
-    budget = cm.default_budget if budget is None else float(budget)
+    budget_list = _budgets(cm.name, budget, budgets)
+    launches = parse_launches(launches)
+    seed = check_integer(seed, "seed", minimum=0)
+    plot_size = check_number(plot_size, "plot_size", minimum=0.0, include_minimum=False)
+    sampling_limit = check_number(sampling_limit, "sampling_limit", minimum=0.0, maximum=1.0,
+                                  include_minimum=False)
+    config = {"cost_model": cm.name, "budgets": budget_list, "seed": seed, "plot_size": plot_size,
+              "sampling_limit": sampling_limit, "noise": float(noise), "launches": launches,
+              "fields": {"sets": [[s, sum(f.field_set == s for f in flist)] for s in set_names],
+                         "sha256": fields_fingerprint(flist)}}
     out = Path(out)
-    store = ResultStore(out / "results.sqlite")
-    config = {"cost_model": cm.name, "budget": budget, "seed": seed, "plot_size": plot_size,
-              "n_classes": n_classes, "sampling_limit": sampling_limit, "noise": float(noise),
-              "fields": {m: [int(a.shape[0]), *map(int, a.shape[1:]), int(np.asarray(a, np.int64).sum())]
-                         for m, a in fields.items()}}
-    previous = store.meta("config")
-    if previous is not None and previous != config:
-        raise InputError(f"{out} holds a campaign with other settings ({previous}); use another --out")
-    store.set_meta("config", config)
-    done = store.done()
-    specs = [MissionSpec(s, m, f, np.asarray(arr[f], dtype=np.int64), cm.name, budget, seed * 100_003 + f,
-                         plot_size, n_classes, sampling_limit, float(noise))
-             for m, arr in fields.items() for s in strategies for f in range(arr.shape[0])
-             if (s, m, f) not in done]
-    total = len(done) + len(specs)
-    finished = len(done)
+    out.mkdir(parents=True, exist_ok=True)
+    guard = FolderLock(out, "campaign folder") if lock else None
+    if guard is not None:
+        guard.__enter__()
+    try:
+        _refuse_links(out, [*STORE_FILES, *REPORT_FILES, *(f"fields-{s}.npy" for s in set_names)])
+        store = ResultStore(out / "results.sqlite")
+        previous = store.meta("config")
+        if previous is not None and previous != config:
+            store.close()
+            raise InputError(f"{out} holds a campaign with other settings ({_config_difference(previous, config)}); "
+                             "use another --out")
+        # the settings are checked: only now is anything in the folder written
+        store.set_meta("config", config)
+        for s in set_names:
+            save_npy(out / f"fields-{s}.npy", np.stack([f.classes for f in flist if f.field_set == s]))
+        todo = _missions(flist, set_names, priors, specs_s, budget_list, launches, cm.name, seed, plot_size,
+                         sampling_limit, float(noise))
+        done = store.done()
+        pending = [m for m in todo if m.key not in done]
+        total = len(todo)
+        _run(store, pending, total - len(pending), total, workers, scheduler, progress)
+        return store
+    finally:
+        if guard is not None:
+            guard.__exit__(None, None, None)
+
+
+def _missions(flist: Sequence[CampaignField], set_names: Sequence[str], priors: Mapping[str, list[str]],
+              strategies: Sequence[str], budgets: Sequence[float], launches: str, cost_model: str, seed: int,
+              plot_size: float, sampling_limit: float, noise: float) -> list[MissionSpec]:
+    out = []
+    for f in flist:
+        s_no = set_names.index(f.field_set)
+        rng = _launch_rng(seed, s_no, f.index) if launches.startswith("random") else None
+        plots = launch_plots(f.mask, launches, rng)
+        for li, lp in enumerate(plots):
+            ms = mission_seed(seed, s_no, f.index, li)
+            for model in priors[f.field_set]:
+                for b in budgets:
+                    for s in strategies:
+                        out.append(MissionSpec(s, model, f.field_set, f.index, li, lp, f.classes, f.n_classes,
+                                               cost_model, float(b), ms, plot_size, sampling_limit, noise))
+    return out
+
+
+def _cost_rank(spec: MissionSpec) -> tuple:
+    # greedy missions are the long ones, and the larger budgets and fields: start them first so
+    # that the tail of the campaign is short
+    greedy = spec.strategy.split("(")[0] in ("greedy", "greedy-constrained")
+    return (not greedy, -spec.budget, -spec.truth.size)
+
+
+def _run(store: ResultStore, specs: list[MissionSpec], finished: int, total: int, workers: int | None,
+         scheduler: str | None, progress: Callable[[int, int, float], None] | None) -> None:
     t0 = time.perf_counter()
     if progress:
         progress(finished, total, 0.0)
-    workers = workers or os.cpu_count() or 1
     if not specs:
-        return store
+        return
+    workers = workers or os.cpu_count() or 1
     if workers == 1 and not scheduler:
         for spec in specs:
             store.put(run_one(spec))
             finished += 1
             if progress:
                 progress(finished, total, time.perf_counter() - t0)
-        return store
+        return
     from dask.distributed import as_completed
 
     client, cluster = _client(workers, scheduler)
     try:
-        # greedy missions are the long ones: start them first so the tail of the campaign is short
-        order = sorted(specs, key=lambda s: s.strategy not in ("greedy", "greedy-constrained"))
-        futures = [client.submit(run_one, s, pure=False) for s in order]
+        futures = [client.submit(run_one, s, pure=False) for s in sorted(specs, key=_cost_rank)]
         for fut in as_completed(futures):
             store.put(fut.result())
             finished += 1
@@ -175,4 +535,3 @@ def run_campaign(
         client.close()
         if cluster is not None:
             cluster.close()
-    return store

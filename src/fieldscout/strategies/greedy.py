@@ -5,16 +5,34 @@ straight there; the gain map is updated after every observation. ``greedy-constr
 paper's improved greedy): plots next to observed plots are excluded, as the planner's
 neighbour coverage does. Both only pick plots that the remaining budget (with the return
 reserve) still allows.
+
+Keeping the gain map up to date is what a greedy mission spends its time on. With
+``refresh="lazy"`` (the default) only the gains that could decide the step are recomputed
+(*lazy greedy*, Minoux 1978): after a photo every stored gain is marked stale and taken as an
+upper bound of its fresh value; the stale candidates are recomputed in descending order until
+the best fresh gain is at least the largest stale one left. A photo settles the plots around it,
+so gains mostly fall, and the plot chosen is the exact per-step choice on 96-99 % of the steps
+(``benchmarks/bench_campaign.py --agreement``), for a few gain evaluations a step instead of
+most of the field. ``"incremental"`` recomputes every plot within reach of a max-marginal that
+moved (:func:`~fieldscout.quality.update_expected_gain`, the earlier behaviour), ``"full"`` the
+whole map every step (the exact reference).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
-from ..validation import check_number
+from ..errors import InputError
+from ..mrf.belief_propagation import Posterior
+from ..quality import expected_gain
+from ..validation import check_integer, check_number
 from .base import GainTracker, MissionView, StrategyBase
 
-__all__ = ["Greedy", "GreedyConstrained"]
+__all__ = ["REFRESH", "Greedy", "GreedyConstrained"]
+
+#: How the gain map is kept up to date between steps.
+REFRESH = ("lazy", "incremental", "full")
 
 
 class Greedy(StrategyBase):
@@ -24,29 +42,121 @@ class Greedy(StrategyBase):
     ----------
     radius_m : float
         Eq. 4's radius (12 m).
+    refresh : {"lazy", "incremental", "full"}
+        How the gains follow the photos (module docstring): lazy evaluation (default), the
+        reach-based incremental update, or a full recomputation every step.
+    batch : int
+        Lazy refresh: stale candidates recomputed together (one compiled call).
+
+    Attributes
+    ----------
+    evaluations_ : int
+        Plots whose gain was computed in the current mission (all classes of one plot = one).
     """
 
     name = "greedy"
     exclude_neighbours = False
 
-    def __init__(self, radius_m: float = 12.0):
+    def __init__(self, radius_m: float = 12.0, refresh: str = "lazy", batch: int = 4,
+                 slack_factor: float = 1.5):
         self.radius_m = check_number(radius_m, "radius_m", minimum=0.0)
+        self.slack_factor = check_number(slack_factor, "slack_factor", minimum=0.0)
+        if refresh not in REFRESH:
+            raise InputError(f"unknown greedy refresh {refresh!r}; choose from {', '.join(REFRESH)}")
+        self.refresh = refresh
+        self.batch = check_integer(batch, "batch", minimum=1)
 
     def start(self, view: MissionView) -> None:
         self.tracker_ = GainTracker(self.radius_m)
+        self.gains_: NDArray[np.float64] | None = None
+        self.fresh_: NDArray[np.bool_] | None = None
+        self.posterior_: Posterior | None = None
+        self.slack_: NDArray[np.float64] = np.zeros(0)
+        self.disk_: NDArray[np.int64] = np.zeros((0, 2), dtype=np.int64)
+        self.evaluations_ = 0
+
+    def outcome(self) -> dict[str, object]:
+        return {"refresh": self.refresh, "gain_evaluations": int(self.evaluations_)}
+
+    def candidates(self, view: MissionView) -> NDArray[np.bool_]:
+        """Plots this strategy may pick now (before looking at the gains)."""
+        ok = view.affordable_mask() & ~view.observed_mask()
+        observed = view.observed_mask()
+        if self.exclude_neighbours and observed.any():
+            ok &= ~view.grid.neighbour_mask(np.flatnonzero(observed))
+        return ok
 
     def next_plots(self, view: MissionView) -> list[int]:
         if view.left_to_observe <= 0:
             return []
-        gains = self.tracker_.current(view.posterior)
-        ok = np.isfinite(gains) & view.affordable_mask()
-        observed = view.observed_mask()
-        if self.exclude_neighbours and observed.any():
-            ok &= ~view.grid.neighbour_mask(np.flatnonzero(observed))
-        cand = np.flatnonzero(ok)
+        ok = self.candidates(view)
+        if self.refresh == "lazy":
+            best = self._lazy_best(view.posterior, ok)
+            return [] if best is None else [best]
+        if self.refresh == "full":
+            gains = self.tracker_.full(view.posterior)
+            self.evaluations_ += int(np.isfinite(gains).sum())
+        else:
+            gains = self.tracker_.current(view.posterior)
+        cand = np.flatnonzero(ok & np.isfinite(gains))
         if cand.size == 0:
             return []
         return [int(cand[np.argmax(gains[cand])])]
+
+    def _lazy_best(self, post: Posterior, ok: NDArray[np.bool_]) -> int | None:
+        """The best candidate by expected gain, recomputing stale gains only while one could win."""
+        if self.gains_ is None or self.fresh_ is None or self.posterior_ is None \
+                or self.posterior_.model is not post.model:
+            # first step, or a re-estimated prior: every gain from scratch
+            self.gains_ = expected_gain(post, self.radius_m)
+            self.fresh_ = np.isfinite(self.gains_)
+            self.slack_ = np.zeros(post.grid.n_plots)
+            self.disk_ = post.grid.disk_offsets(self.radius_m)
+            self.evaluations_ += int(self.fresh_.sum())
+        elif post is not self.posterior_:
+            # new evidence: a stored gain plus its slack bounds the fresh one (module docstring)
+            moved = np.abs(post.max_marginals() - self.posterior_.max_marginals())
+            # a photographed plot adds nothing to any gain any more: its own jump cannot raise one
+            moved[post.observed_mask] = 0.0
+            self.slack_ += self.slack_factor * _disk_sum(moved.reshape(post.grid.shape), self.disk_)
+            self.fresh_[:] = False
+            self.gains_[post.observed_mask] = np.nan
+        self.posterior_ = post
+        gains, fresh, slack = self.gains_, self.fresh_, self.slack_
+        cand = np.flatnonzero(ok & np.isfinite(gains))
+        if cand.size == 0:
+            return None
+        while True:
+            vals = gains[cand]
+            is_fresh = fresh[cand]
+            if is_fresh.any():
+                i = int(np.argmax(np.where(is_fresh, vals, -np.inf)))  # first maximum: lowest index
+                best = vals[i]
+            else:
+                i, best = -1, -np.inf
+            # a stale gain whose bound reaches the best fresh one could still win
+            bound = vals + slack[cand]
+            contenders = cand[~is_fresh & (bound >= best)]
+            if contenders.size == 0:
+                return int(cand[i])
+            top = contenders[np.argsort(-(gains[contenders] + slack[contenders]), kind="stable")[: self.batch]]
+            new = expected_gain(post, self.radius_m, candidates=top)
+            gains[top] = new[top]
+            fresh[top] = True
+            slack[top] = 0.0
+            self.evaluations_ += int(top.size)
+
+
+def _disk_sum(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
+    """For each plot, the sum of ``values`` (rows, cols) over the plots at ``offsets`` from it
+    (zero beyond the field), flat (N,): a short loop of whole-array adds over the offsets."""
+    rows, cols = values.shape
+    reach = int(np.abs(offsets).max()) if offsets.size else 0
+    padded = np.pad(values, reach)
+    out = np.zeros_like(values)
+    for dr, dc in offsets:
+        out += padded[reach + dr : reach + dr + rows, reach + dc : reach + dc + cols]
+    return out.ravel()
 
 
 class GreedyConstrained(Greedy):
