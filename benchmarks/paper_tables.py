@@ -1,7 +1,11 @@
 """Put a campaign's tables beside the paper's Tables 1 and 2 (markdown on stdout).
 
 Run: ``python benchmarks/paper_tables.py CAMPAIGN_DIR`` after
-``fieldscout campaign --model m1,m2 --count 150 --out CAMPAIGN_DIR``.
+``fieldscout campaign --model m1,m2 --count 150 --seed 2026 --out CAMPAIGN_DIR``, or, for the
+lattice rule the reproduction used, with
+``--strategies "replanning,greedy,greedy-constrained,lattice(rule=densest-whole),random"``.
+Reads the campaign's overall rows at its largest budget; a strategy column takes the spec of that name
+(``lattice(rule=densest-whole)`` before ``lattice``, the first otherwise).
 """
 
 from __future__ import annotations
@@ -44,13 +48,27 @@ PAPER = {
 OURS_FOR = {"planning": "replanning", "greedy": "greedy", "greedy-constrained": "greedy-constrained"}
 
 
+#: For each column, the specs it takes, in order of preference.
+PREFER = {"lattice": ("lattice(rule=densest-whole)", "lattice")}
+
+
 def load(campaign: Path) -> dict:
-    out = {}
     with open(campaign / "tables.csv") as fh:
-        for r in csv.DictReader(fh):
-            if r["sampled_fraction"] == "final":
-                continue
-            out[(r["model"], r["strategy"], round(100 * float(r["sampled_fraction"])))] = r
+        rows = [r for r in csv.DictReader(fh) if r.get("scope", "overall") == "overall"]
+    top = max((float(r["budget"]) for r in rows if r.get("budget")), default=None)
+    specs = list(dict.fromkeys(r["strategy"] for r in rows))
+    column = {}
+    for base in ("replanning", "greedy", "greedy-constrained", "lattice", "random"):
+        named = [s for s in PREFER.get(base, ()) if s in specs] + [s for s in specs if s.split("(")[0] == base]
+        if named:
+            column[named[0]] = base
+    out = {}
+    for r in rows:
+        if r["sampled_fraction"] == "final" or r["strategy"] not in column:
+            continue
+        if top is not None and float(r["budget"]) != top:
+            continue
+        out[(r["model"], column[r["strategy"]], round(100 * float(r["sampled_fraction"])))] = r
     return out
 
 
@@ -81,7 +99,7 @@ def _fmt(r, replans: bool) -> str:
     s = f"{float(r['eps_per_plot']):.2f} / {float(r['ces']):.2f} / {float(r['distance_m']):.0f}"
     if replans:
         s += f" ({float(r['replans']):.1f} replans)"
-    return s + f" [{r['fields']}]"
+    return s + f" [{r.get('n') or r.get('fields')}]"
 
 
 if __name__ == "__main__":

@@ -6,6 +6,10 @@ Pure functions over arrays and posteriors, named after the paper's quantities.
 from __future__ import annotations
 
 import functools
+import hashlib
+import weakref
+from collections import OrderedDict
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -114,9 +118,27 @@ def _influence_extent(key: bytes, k: int, threshold: float) -> tuple[int, int]:
 def influence_extent(model: PairwiseMRF, threshold: float = INFLUENCE_THRESHOLD) -> tuple[int, int]:
     """How many plots (across rows, along rows) a clamped plot moves the prior marginals by at
     least ``threshold``, probed on a 25 x 25 field with the model's potentials (cached)."""
-    unary = np.broadcast_to(model.log_unary.mean(axis=0), (model.n_classes, model.n_classes))
-    key = np.stack([model.log_along, model.log_across, unary]).tobytes()
-    return _influence_extent(key, model.n_classes, float(threshold))
+    return _for_object(model, ("influence_extent", float(threshold)), lambda: _influence_extent(
+        np.stack([model.log_along, model.log_across, np.broadcast_to(model.log_unary.mean(axis=0), (
+            model.n_classes, model.n_classes))]).tobytes(), model.n_classes, float(threshold)))
+
+
+#: Derived values of live (frozen) models and posteriors: id -> (weak reference, {name: value}).
+#: A greedy step calls :func:`expected_gain` a few times on one posterior; what depends only on
+#: it (contiguous arrays, send matrices, window) is prepared once.
+_DERIVED: dict[int, tuple[weakref.ref, dict[Any, Any]]] = {}
+
+
+def _for_object(obj: object, name: Any, compute: Any) -> Any:
+    entry = _DERIVED.get(id(obj))
+    if entry is None or entry[0]() is not obj:
+        key = id(obj)
+        entry = (weakref.ref(obj, lambda _ref, key=key: _DERIVED.pop(key, None)), {})
+        _DERIVED[key] = entry
+    values = entry[1]
+    if name not in values:
+        values[name] = compute()
+    return values[name]
 
 
 def gain_window_half(posterior: Posterior, radius_m: float) -> tuple[int, int]:
@@ -169,34 +191,66 @@ def expected_gain(
     grid = posterior.grid
     if not np.isfinite(radius_m) or radius_m < 0:
         raise InputError(f"radius_m must be a non-negative number, got {radius_m!r}")
-    half = gain_window_half(posterior, radius_m) if window_half is None else window_half
+    half = _for_object(posterior, ("half", float(radius_m)), lambda: gain_window_half(posterior, radius_m)) \
+        if window_half is None else window_half
     half_r, half_c = (half, half) if np.ndim(half) == 0 else half
     half_r, half_c = int(half_r), int(half_c)
     if half_r < 0 or half_c < 0:
         raise InputError(f"window_half must be >= 0, got {window_half!r}")
-    todo = np.ones(grid.n_plots, dtype=bool)
+    free = _for_object(posterior, "free", lambda: ~posterior.observed_mask & posterior.model.mask)
     if candidates is not None:
-        todo[:] = False
+        todo = np.zeros(grid.n_plots, dtype=bool)
         todo[grid.check_plots(np.atleast_1d(candidates), "candidate plot")] = True
-    todo &= ~posterior.observed_mask & posterior.model.mask
+        todo &= free
+    else:
+        todo = free.copy()
     plots = np.flatnonzero(todo)
     gains = np.full(grid.n_plots, np.nan)
     if plots.size == 0:
         return gains
+    evidence, messages, sendm = _for_object(posterior, "arrays", lambda: (
+        np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
+        _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across)))
+    disk = _disk_offsets(grid.plot_size_m, float(radius_m))
+    key = None
+    if candidates is None:
+        # a whole map is a pure function of these arrays; every mission of a campaign on one prior
+        # and grid starts from the same one (the prior's), so it is computed once per process
+        h = hashlib.sha256(repr((evidence.shape, half_r, half_c, float(tol), int(max_sweeps))).encode())
+        for a in (evidence, messages, sendm, *disk, todo):
+            h.update(np.ascontiguousarray(a).tobytes())
+        key = h.digest()
+        hit = _WHOLE_MAPS.get(key)
+        if hit is not None:
+            _WHOLE_MAPS.move_to_end(key)
+            return hit.copy()
     r, c = np.divmod(plots, grid.cols)
-    disk = grid.disk_offsets(radius_m)
     out = np.empty(plots.size)
     sweeps = np.empty(plots.size, dtype=np.int64)
     _kernels.gain_kernel(
-        np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
-        _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across),
-        r.astype(np.int64), c.astype(np.int64),
-        np.ascontiguousarray(disk[:, 0]), np.ascontiguousarray(disk[:, 1]),
+        evidence, messages, sendm, r.astype(np.int64), c.astype(np.int64), disk[0], disk[1],
         half_r, half_c, float(tol), int(max_sweeps), out, sweeps,
     )
     # the max over k includes the current mode's own disk, so the gain is >= 0 up to BP noise
     gains[plots] = np.maximum(out, 0.0)
+    if key is not None:
+        _WHOLE_MAPS[key] = gains.copy()
+        while len(_WHOLE_MAPS) > _WHOLE_MAPS_KEPT:
+            _WHOLE_MAPS.popitem(last=False)
     return gains
+
+
+#: Whole gain maps kept (least recently used dropped): see :func:`expected_gain`.
+_WHOLE_MAPS_KEPT = 8
+_WHOLE_MAPS: OrderedDict[bytes, NDArray[np.float64]] = OrderedDict()
+
+
+@functools.lru_cache(maxsize=32)
+def _disk_offsets(plot_size_m: float, radius_m: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The disk's row and column offsets, each contiguous (what the kernel takes; writable, as
+    the compiled signature expects: callers never modify them)."""
+    disk = FieldGrid(1, 1, plot_size_m).disk_offsets(radius_m)
+    return np.ascontiguousarray(disk[:, 0]), np.ascontiguousarray(disk[:, 1])
 
 
 def update_expected_gain(

@@ -57,8 +57,7 @@ class Greedy(StrategyBase):
     name = "greedy"
     exclude_neighbours = False
 
-    def __init__(self, radius_m: float = 12.0, refresh: str = "lazy", batch: int = 4,
-                 slack_factor: float = 1.5):
+    def __init__(self, radius_m: float = 12.0, refresh: str = "lazy", batch: int = 4, slack_factor: float = 0.1):
         self.radius_m = check_number(radius_m, "radius_m", minimum=0.0)
         self.slack_factor = check_number(slack_factor, "slack_factor", minimum=0.0)
         if refresh not in REFRESH:

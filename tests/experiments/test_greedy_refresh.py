@@ -1,0 +1,60 @@
+"""Greedy's gain refresh (``strategies/greedy.py``): the lazy refresh is the exact greedy when its
+bounds are loose enough, and it evaluates far fewer gains than recomputing every step."""
+
+import numpy as np
+import pytest
+
+import fieldscout as fs
+from fieldscout.errors import InputError
+from fieldscout.mission import run_mission
+from fieldscout.strategies import Greedy
+
+
+@pytest.fixture(scope="module")
+def small():
+    grid = fs.FieldGrid(7, 9)
+    model = fs.mrf.m2(grid)
+    return model, model.sample(3, seed=21)
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "greedy-constrained"])
+def test_lazy_with_a_loose_bound_is_the_exact_greedy(small, strategy):
+    model, truth = small
+    for f in range(len(truth)):
+        full = run_mission(truth[f], model, strategy, "paper", 250.0, f, strategy_options={"refresh": "full"})
+        lazy = run_mission(truth[f], model, strategy, "paper", 250.0, f,
+                           strategy_options={"refresh": "lazy", "slack_factor": 1000.0})
+        assert lazy.path == full.path
+        cheap = run_mission(truth[f], model, strategy, "paper", 250.0, f)
+        assert cheap.summary["decided"]["refresh"] == "lazy"
+        assert cheap.summary["decided"]["gain_evaluations"] < full.summary["decided"]["gain_evaluations"] / 2
+
+
+def test_refresh_options_are_checked():
+    with pytest.raises(InputError, match="unknown greedy refresh"):
+        Greedy(refresh="sometimes")
+    with pytest.raises(InputError, match="slack_factor"):
+        Greedy(slack_factor=-1)
+
+
+def test_a_whole_gain_map_is_computed_once_per_prior(monkeypatch):
+    """Every mission on one prior starts from the same map: the second is served from memory."""
+    from fieldscout import quality
+
+    calls = []
+    kernel = quality._kernels.gain_kernel
+
+    def counting(*args):
+        calls.append(len(args[3]))
+        return kernel(*args)
+
+    monkeypatch.setattr(quality._kernels, "gain_kernel", counting)
+    grid = fs.FieldGrid(5, 11)
+    a = quality.expected_gain(fs.mrf.m1(grid, beta=1.7).posterior())
+    b = quality.expected_gain(fs.mrf.m1(grid, beta=1.7).posterior())
+    assert len(calls) == 1 and np.array_equal(a, b, equal_nan=True) and a is not b
+    b[:] = 0.0  # a caller's copy: the memory is not touched
+    assert np.array_equal(quality.expected_gain(fs.mrf.m1(grid, beta=1.7).posterior()), a, equal_nan=True)
+    # other evidence, another map
+    quality.expected_gain(fs.mrf.m1(grid, beta=1.7).posterior({3: 1}))
+    assert len(calls) == 2
