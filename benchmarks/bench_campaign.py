@@ -55,14 +55,18 @@ def time_campaign(count: int, workers: int, out: str | None) -> None:
     write_report(records, folder, strategies=strategies, budget=4500.0, cost_model="paper", fields=fields)
     total = time.perf_counter() - t0
     target = TARGET_S * count / TARGET_FIELDS
-    cpu = {}
+    cpu: dict[str, list[float]] = {}
     for r in records:
-        cpu.setdefault(r["strategy"], []).append(r["timing"]["wall_s"])
+        cpu.setdefault(r["strategy"], []).append(r["timing"].get("cpu_s", r["timing"]["wall_s"]))
+    all_cpu = sum(sum(v) for v in cpu.values())
     print(f"campaign: {len(records)} missions ({count} fields x 2 models x {len(strategies)} strategies) on "
           f"{workers} workers: {run_s:.0f} s flying, {total:.0f} s with the report; target {target:.0f} s "
-          f"({'met' if total <= target else 'MISSED'}); load average at start {load:.1f}; tables in {folder}")
+          f"({'met' if total <= target else 'MISSED'}); load average {load:.1f} at the start, "
+          f"{os.getloadavg()[0]:.1f} at the end; tables in {folder}")
+    print(f"  missions' CPU: {all_cpu:.0f} s in all = {all_cpu / workers:.0f} s on {workers} cores with nothing else "
+          "running")
     for s, v in cpu.items():
-        print(f"  {s:20s} {np.mean(v):6.2f} s per mission (worker wall), {np.sum(v):7.0f} s in all")
+        print(f"  {s:20s} {np.mean(v):6.2f} s CPU per mission, {np.sum(v):7.0f} s in all")
 
 
 def greedy_check(n: int) -> None:

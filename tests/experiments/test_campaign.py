@@ -292,3 +292,13 @@ def test_a_noisy_camera_campaign(tmp_path, tiny_fields):
     assert [r["curve"]["nn_ces"] for r in exact] != [r["curve"]["nn_ces"] for r in noisy]
     with pytest.raises(ValueError, match="noise"):
         run_campaign(fields, ["lattice"], tmp_path / "bad", noise=1.5, workers=1)
+
+
+@pytest.mark.xfail(strict=False, reason="routes of more than 60 stops are ordered by fast-tsp, time-limited and "
+                   "seeded internally (planning/ordering.py order_stops); being made deterministic elsewhere")
+def test_a_random_design_of_many_stops_is_the_same_twice(tmp_path):
+    fields = {"m1": fs.mrf.m1(fs.FieldGrid(12, 12)).sample(1, seed=3).astype(np.int64)}
+    a = run_campaign(fields, ["random"], tmp_path / "a", budget=4500.0, workers=1).records()
+    b = run_campaign(fields, ["random"], tmp_path / "b", budget=4500.0, workers=1).records()
+    assert len(a[0]["path"]) > 60
+    assert _strip(a) == _strip(b)

@@ -154,7 +154,9 @@ def run_one(spec: MissionSpec) -> dict[str, Any]:
     sensor = (NoisySensor.symmetric(truth, spec.n_classes, spec.noise, seed=spec.seed) if spec.noise else None)
     mission = Mission(name, options, spec.cost_model, spec.budget, spec.seed, launch=spec.launch_plot,
                       sampling_limit=spec.sampling_limit)
+    cpu0 = time.process_time()
     res = mission.fly(model, truth, sensor=sensor)
+    cpu_s = time.process_time() - cpu0
     prior = model.posterior().map()
     base = baseline_curves(grid, res.path, [r["observed"] for r in res.trace], truth, spec.n_classes, model.mask)
     curve = {
@@ -168,6 +170,7 @@ def run_one(spec: MissionSpec) -> dict[str, Any]:
     }
     summary = {k: v for k, v in res.summary.items() if k not in TIMING_KEYS}
     timing = {k: res.summary[k] for k in TIMING_KEYS if k in res.summary}
+    timing["cpu_s"] = round(cpu_s, 6)  # the worker's CPU: what a campaign costs, whatever else runs
     return {"strategy": spec.strategy, "model": spec.model, "field_set": spec.field_set, "field": spec.field,
             "launch": spec.launch, "budget": spec.budget, "launch_plot": res.launch, "summary": summary,
             "timing": timing, "curve": curve, "path": res.path, "n_plots": int(model.mask.sum()),

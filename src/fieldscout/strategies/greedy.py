@@ -8,13 +8,19 @@ reserve) still allows.
 
 Keeping the gain map up to date is what a greedy mission spends its time on. With
 ``refresh="lazy"`` (the default) only the gains that could decide the step are recomputed
-(*lazy greedy*, Minoux 1978): after a photo every stored gain is marked stale and taken as an
-upper bound of its fresh value; the stale candidates are recomputed in descending order until
-the best fresh gain is at least the largest stale one left. A photo settles the plots around it,
-so gains mostly fall, and the plot chosen is the exact per-step choice on 96-99 % of the steps
-(``benchmarks/bench_campaign.py --agreement``), for a few gain evaluations a step instead of
-most of the field. ``"incremental"`` recomputes every plot within reach of a max-marginal that
-moved (:func:`~fieldscout.quality.update_expected_gain`, the earlier behaviour), ``"full"`` the
+(*lazy greedy*, Minoux 1978): after a photo every stored gain is stale, and the stale value plus
+a slack bounds the fresh one; the candidates are recomputed in descending order of that bound
+until the best fresh gain is at least the largest bound left. Eq. 4 is not submodular: a photo
+raises some gains around it (a surprise unsettles its neighbours), so bare stale values are no
+bound (the exact per-step choice on only 25-30 % of the steps, CES 0.014-0.028 lower). The slack
+is ``slack_factor`` times the change of the max-marginals in the plot's disk since its gain was
+computed (photographed plots left out: they add nothing to any gain): measured over greedy
+missions on M1 and M2, a gain rises by at most 1.3 times that sum, and by more than half of it on
+0.1 % of the plot-steps. The default 0.1 trades exactness for speed: about 25 gain evaluations a
+step instead of the earlier 110-150 (with 0.5: 98-99 % of steps agree, 35-50 evaluations); the
+figures, agreement and CES before/after are in ``benchmarks/bench_campaign.py`` and its
+report. ``"incremental"`` recomputes every plot within reach of a max-marginal that moved by
+1 % (:func:`~fieldscout.quality.update_expected_gain`, the earlier behaviour), ``"full"`` the
 whole map every step (the exact reference).
 """
 
@@ -47,6 +53,9 @@ class Greedy(StrategyBase):
         reach-based incremental update, or a full recomputation every step.
     batch : int
         Lazy refresh: stale candidates recomputed together (one compiled call).
+    slack_factor : float
+        Lazy refresh: the bound's slack per unit of max-marginal change in the disk (module
+        docstring); a large value makes the lazy refresh the exact greedy.
 
     Attributes
     ----------
