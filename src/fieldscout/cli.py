@@ -335,7 +335,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     import time
 
     from ._io import FolderLock
-    from .experiments import run_campaign, write_report
+    from .experiments import parse_launches, run_campaign, write_report
     from .fields import builtin, load_truth
     from .mission import get_cost_model
     from .strategies import format_strategy_spec, parse_strategy_spec, split_strategy_specs
@@ -351,6 +351,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         if m not in MODELS:
             raise InputError(f"unknown model {m!r}; choose from {', '.join(MODELS)}")
     cm = get_cost_model(args.cost_model)
+    launches = parse_launches(args.launches)
     budgets = None
     if args.budgets is not None:
         if args.budget is not None:
@@ -405,7 +406,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         try:
             store = run_campaign(fields, strategies, out, models=priors, cost_model=cm.name, budget=budget,
-                                 budgets=budgets, launches=args.launches, seed=args.seed, plot_size=args.plot_size,
+                                 budgets=budgets, launches=launches, seed=args.seed, plot_size=args.plot_size,
                                  n_classes=classes, sampling_limit=args.sampling_limit, noise=args.noise,
                                  workers=args.workers, scheduler=args.scheduler, progress=progress, lock=False)
         finally:
@@ -414,7 +415,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         store.close()
         written = write_report(records, out, strategies=strategies, budget=budget, budgets=budgets,
                                cost_model=cm.name, fields=fields, plot_size=args.plot_size, n_classes=classes,
-                               noise=args.noise, launches=args.launches, per_field=bool(args.truth))
+                               noise=args.noise, launches=launches, per_field=bool(args.truth))
     n = sum(1 for r in records if r["strategy"] in set(strategies))
     print(f"{n} missions in {time.perf_counter() - t0:.0f} s; wrote {', '.join(p.name for p in written)} to {out}")
     return 0

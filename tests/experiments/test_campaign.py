@@ -261,7 +261,7 @@ def test_campaign_cli_bad_input(tmp_path):
         out = _cli(["--count", "1", *extra, "--out", "c"], tmp_path, timeout=120)
         assert out.returncode == 2, (extra, out.stderr)
         assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr, (extra, out.stderr)
-        assert not (tmp_path / "c" / "results.sqlite").exists(), extra
+        assert not (tmp_path / "c").exists(), extra  # nothing written, not even the folder
 
 
 def test_campaign_cli_real_fields(tmp_path):

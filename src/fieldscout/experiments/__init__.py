@@ -8,8 +8,10 @@ from .campaign import (
     CampaignField,
     MissionSpec,
     campaign_fields,
+    fields_fingerprint,
     launch_plots,
     mission_seed,
+    parse_launches,
     run_campaign,
     run_one,
 )
@@ -17,5 +19,6 @@ from .report import checkpoint_rows, quality_at_budget, reference_strategy, tabl
 from .store import KEY, ResultStore, record_key
 
 __all__ = ["CHECKPOINTS", "KEY", "LAUNCH_RULES", "TIMING_KEYS", "CampaignField", "MissionSpec", "ResultStore",
-           "campaign_fields", "checkpoint_rows", "launch_plots", "mission_seed", "quality_at_budget", "record_key",
-           "reference_strategy", "run_campaign", "run_one", "table_rows", "write_report"]
+           "campaign_fields", "checkpoint_rows", "fields_fingerprint", "launch_plots", "mission_seed",
+           "parse_launches", "quality_at_budget", "record_key", "reference_strategy", "run_campaign", "run_one",
+           "table_rows", "write_report"]

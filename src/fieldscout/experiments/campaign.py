@@ -38,6 +38,7 @@ Budgets
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -64,7 +65,8 @@ from ..validation import check_integer, check_number
 from .store import ResultStore
 
 __all__ = ["CHECKPOINTS", "LAUNCH_RULES", "REPORT_FILES", "STORE_FILES", "TIMING_KEYS", "CampaignField",
-           "MissionSpec", "campaign_fields", "launch_plots", "mission_seed", "run_campaign", "run_one"]
+           "MissionSpec", "campaign_fields", "fields_fingerprint", "launch_plots", "mission_seed", "parse_launches",
+           "run_campaign", "run_one"]
 
 log = logging.getLogger(__name__)
 
@@ -457,10 +459,7 @@ def run_campaign(
                          "sha256": fields_fingerprint(flist)}}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    guard = FolderLock(out, "campaign folder") if lock else None
-    if guard is not None:
-        guard.__enter__()
-    try:
+    with FolderLock(out, "campaign folder") if lock else contextlib.nullcontext():
         _refuse_links(out, [*STORE_FILES, *REPORT_FILES, *(f"fields-{s}.npy" for s in set_names)])
         store = ResultStore(out / "results.sqlite")
         previous = store.meta("config")
@@ -479,9 +478,6 @@ def run_campaign(
         total = len(todo)
         _run(store, pending, total - len(pending), total, workers, scheduler, progress)
         return store
-    finally:
-        if guard is not None:
-            guard.__exit__(None, None, None)
 
 
 def _missions(flist: Sequence[CampaignField], set_names: Sequence[str], priors: Mapping[str, list[str]],
