@@ -58,3 +58,19 @@ def test_a_whole_gain_map_is_computed_once_per_prior(monkeypatch):
     # other evidence, another map
     quality.expected_gain(fs.mrf.m1(grid, beta=1.7).posterior({3: 1}))
     assert len(calls) == 2
+
+
+@pytest.mark.parametrize("over", ["disk", "window"])
+def test_the_slack_sums_over_the_reach(over):
+    from fieldscout.strategies.greedy import _disk_sum, _reach
+
+    grid = fs.FieldGrid(9, 13)
+    values = np.random.default_rng(0).random(grid.shape)
+    offsets = _reach(fs.mrf.m2(grid).posterior(), 12.0, over)
+    brute = np.zeros(grid.shape)
+    for r in range(grid.rows):
+        for c in range(grid.cols):
+            for dr, dc in offsets:
+                if 0 <= r + dr < grid.rows and 0 <= c + dc < grid.cols:
+                    brute[r, c] += values[r + dr, c + dc]
+    assert np.allclose(_disk_sum(values, offsets), brute.ravel())

@@ -329,8 +329,8 @@ def write_report(records: Sequence[dict[str, Any]], out: str | Path, *, strategi
     md = [f"# Campaign: {', '.join(sets)}; priors {', '.join(m.upper() for m in models)}; {cost_model} cost model, "
           f"{'budgets' if len(blist) > 1 else 'budget'} {', '.join(f'{b:g}' for b in blist)} {unit}; "
           f"launches {launches}{camera}\n",
-          f"{len(records)} missions: {len(frows)} fields x up to {n_launch} launch points x {len(blist)} budget(s) x "
-          f"{len(strategies)} strategies x {len(models)} prior(s). "
+          f"{len(records)} missions: {len(frows)} field(s) x {n_launch} launch point(s) (at most) x "
+          f"{len(blist)} budget(s) x {len(strategies)} strategies x {len(models)} prior(s). "
           + ("Each budget is flown as its own mission. " if len(blist) > 1 else
              "Fixed-budget rows below 100 % are read off the missions' curves. ")
           + "Baselines from each mission's own photos (the classes the camera reported): NN = nearest-neighbour "

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..mrf.belief_propagation import Posterior
-from ..quality import expected_gain
+from ..quality import expected_gain, gain_window_half
 from ..validation import check_integer, check_number
 from .base import GainTracker, MissionView, StrategyBase
 
@@ -66,9 +66,13 @@ class Greedy(StrategyBase):
     name = "greedy"
     exclude_neighbours = False
 
-    def __init__(self, radius_m: float = 12.0, refresh: str = "lazy", batch: int = 4, slack_factor: float = 0.1):
+    def __init__(self, radius_m: float = 12.0, refresh: str = "lazy", batch: int = 4, slack_factor: float = 0.2,
+                 slack_over: str = "disk"):
         self.radius_m = check_number(radius_m, "radius_m", minimum=0.0)
         self.slack_factor = check_number(slack_factor, "slack_factor", minimum=0.0)
+        if slack_over not in ("window", "disk"):
+            raise InputError(f"slack_over must be 'window' or 'disk', got {slack_over!r}")
+        self.slack_over = slack_over
         if refresh not in REFRESH:
             raise InputError(f"unknown greedy refresh {refresh!r}; choose from {', '.join(REFRESH)}")
         self.refresh = refresh
@@ -80,7 +84,7 @@ class Greedy(StrategyBase):
         self.fresh_: NDArray[np.bool_] | None = None
         self.posterior_: Posterior | None = None
         self.slack_: NDArray[np.float64] = np.zeros(0)
-        self.disk_: NDArray[np.int64] = np.zeros((0, 2), dtype=np.int64)
+        self.reach_: NDArray[np.int64] = np.zeros((0, 2), dtype=np.int64)
         self.evaluations_ = 0
 
     def outcome(self) -> dict[str, object]:
@@ -119,14 +123,14 @@ class Greedy(StrategyBase):
             self.gains_ = expected_gain(post, self.radius_m)
             self.fresh_ = np.isfinite(self.gains_)
             self.slack_ = np.zeros(post.grid.n_plots)
-            self.disk_ = post.grid.disk_offsets(self.radius_m)
+            self.reach_ = _reach(post, self.radius_m, self.slack_over)
             self.evaluations_ += int(self.fresh_.sum())
         elif post is not self.posterior_:
             # new evidence: a stored gain plus its slack bounds the fresh one (module docstring)
             moved = np.abs(post.max_marginals() - self.posterior_.max_marginals())
             # a photographed plot adds nothing to any gain any more: its own jump cannot raise one
             moved[post.observed_mask] = 0.0
-            self.slack_ += self.slack_factor * _disk_sum(moved.reshape(post.grid.shape), self.disk_)
+            self.slack_ += self.slack_factor * _disk_sum(moved.reshape(post.grid.shape), self.reach_)
             self.fresh_[:] = False
             self.gains_[post.observed_mask] = np.nan
         self.posterior_ = post
@@ -155,15 +159,42 @@ class Greedy(StrategyBase):
             self.evaluations_ += int(top.size)
 
 
+def _reach(post: Posterior, radius_m: float, over: str) -> NDArray[np.int64]:
+    """Offsets of the plots whose change can move a plot's gain: its Eq. 4 disk, or the ellipse
+    inscribed in the window its clamped inference runs in (:func:`~fieldscout.quality.gain_window_half`;
+    longer along the rows for M2, whose influence reaches further there)."""
+    if over == "disk":
+        return post.grid.disk_offsets(radius_m)
+    h_r, h_c = gain_window_half(post, radius_m)
+    dr, dc = np.mgrid[-h_r : h_r + 1, -h_c : h_c + 1]
+    inside = (dr / max(h_r, 1)) ** 2 + (dc / max(h_c, 1)) ** 2 <= 1 + 1e-9
+    return np.stack([dr[inside], dc[inside]], axis=1).astype(np.int64)
+
+
 def _disk_sum(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
     """For each plot, the sum of ``values`` (rows, cols) over the plots at ``offsets`` from it
-    (zero beyond the field), flat (N,): a short loop of whole-array adds over the offsets."""
+    (zero beyond the field), flat (N,).
+
+    The offsets form a shape symmetric in each row (a disk, an ellipse): each row offset
+    contributes one band of columns, summed from prefix sums, so the work is one whole-array
+    operation per row offset, not per offset.
+    """
     rows, cols = values.shape
-    reach = int(np.abs(offsets).max()) if offsets.size else 0
-    padded = np.pad(values, reach)
-    out = np.zeros_like(values)
-    for dr, dc in offsets:
-        out += padded[reach + dr : reach + dr + rows, reach + dc : reach + dc + cols]
+    if offsets.size == 0:
+        return np.zeros(rows * cols)
+    h_r = int(np.abs(offsets[:, 0]).max())
+    h_c = int(np.abs(offsets[:, 1]).max())
+    padded = np.zeros((rows + 2 * h_r, cols + 2 * h_c + 1))
+    padded[h_r : h_r + rows, h_c + 1 : h_c + 1 + cols] = values
+    prefix = np.cumsum(padded, axis=1)  # prefix[:, j] = sum of the padded columns before j
+    out = np.zeros((rows, cols))
+    col = np.arange(cols)
+    for dr in range(-h_r, h_r + 1):
+        w = int(np.abs(offsets[offsets[:, 0] == dr, 1]).max(initial=-1))
+        if w < 0:
+            continue
+        band = prefix[h_r + dr : h_r + dr + rows]
+        out += band[:, col + h_c + w + 1] - band[:, col + h_c - w]
     return out.ravel()
 
 
