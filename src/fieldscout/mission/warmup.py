@@ -15,6 +15,7 @@ from ..grid import FieldGrid
 from ..mrf.model import m1
 from ..planning import NavigationTask, plan
 from ..quality import expected_gain
+from ..strategies.survey import compile_survey_kernels
 
 __all__ = ["compile_kernels"]
 
@@ -40,6 +41,7 @@ def compile_kernels() -> float:
             plan(NavigationTask(grid, 0, goals, coverage=coverage, metric=metric, return_to=0))
     big = FieldGrid(10, 10)  # beyond the small-instance ordering engine
     plan(NavigationTask(big, 0, list(range(1, 100)), coverage="self"))
+    compile_survey_kernels()
     _done = True
     seconds = time.perf_counter() - t0
     log.info("numeric kernels ready in %.2f s", seconds)

@@ -92,3 +92,140 @@ def photo_value_kernel(phi, msgs, sendm, outcome_lik, cand_r, cand_c, bp_half_r,
                 else:
                     out[t, i, j] = acc[rr - r0, cc - c0]
                     out_now[t, i, j] = now[rr - r0, cc - c0]
+
+
+
+@njit(cache=True, nogil=True)
+def _window_bounds(r, c, rows, cols, half_r, half_c):
+    return max(r - half_r, 0), min(r + half_r + 1, rows), max(c - half_c, 0), min(c + half_c + 1, cols)
+
+
+@njit(cache=True, parallel=True)
+def window_signatures(phi, msgs, cand_r, cand_c, half_r, half_c, quantum, out):
+    """A 64-bit signature of what the clamped-window inference of each candidate reads.
+
+    The inference for candidate t reads the evidence and the messages of its BP window (and the
+    window's place on the grid, which decides where it is clipped); two candidates with the same
+    inputs get the same answer. ``out[t]`` hashes the window's clipping (the candidate's offsets
+    from the window's sides) and every evidence value (each plot's evidence divided by its
+    largest: BP does not see a plot's scale) and message, rounded to multiples of ``quantum``.
+    Equal inputs give equal signatures; equal signatures are checked by :func:`windows_agree`.
+    """
+    rows, cols, k = phi.shape
+    n = cand_r.shape[0]
+    inv_q = 1.0 / quantum
+    mult = np.uint64(0x517CC1B727220A95)
+    for t in prange(n):
+        r = cand_r[t]
+        c = cand_c[t]
+        r0, r1, c0, c1 = _window_bounds(r, c, rows, cols, half_r, half_c)
+        h = np.uint64(0)
+        for v in (r - r0, r1 - r, c - c0, c1 - c):
+            h = (((h << np.uint64(5)) | (h >> np.uint64(59))) ^ np.uint64(v)) * mult
+        for rr in range(r0, r1):
+            for cc in range(c0, c1):
+                m = 0.0
+                for x in range(k):
+                    if phi[rr, cc, x] > m:
+                        m = phi[rr, cc, x]
+                scale = inv_q / m if m > 0.0 else 0.0
+                for x in range(k):
+                    q = np.uint64(np.int64(np.floor(phi[rr, cc, x] * scale + 0.5)))
+                    h = (((h << np.uint64(5)) | (h >> np.uint64(59))) ^ q) * mult
+                for d in range(4):
+                    for x in range(k):
+                        q = np.uint64(np.int64(np.floor(msgs[d, rr, cc, x] * inv_q + 0.5)))
+                        h = (((h << np.uint64(5)) | (h >> np.uint64(59))) ^ q) * mult
+        out[t] = h
+
+
+@njit(cache=True, parallel=True)
+def windows_agree(phi, msgs, cand_r, cand_c, rep, half_r, half_c, quantum, out):
+    """``out[t]``: candidate t's BP window has the clipping of candidate ``rep[t]``'s and inputs
+    (scaled evidence, messages) within ``quantum`` of them everywhere."""
+    rows, cols, k = phi.shape
+    n = cand_r.shape[0]
+    for t in prange(n):
+        a_r0, a_r1, a_c0, a_c1 = _window_bounds(cand_r[t], cand_c[t], rows, cols, half_r, half_c)
+        s = rep[t]
+        b_r0, b_r1, b_c0, b_c1 = _window_bounds(cand_r[s], cand_c[s], rows, cols, half_r, half_c)
+        ok = (cand_r[t] - a_r0 == cand_r[s] - b_r0 and a_r1 - cand_r[t] == b_r1 - cand_r[s]
+              and cand_c[t] - a_c0 == cand_c[s] - b_c0 and a_c1 - cand_c[t] == b_c1 - cand_c[s])
+        if ok:
+            for i in range(a_r1 - a_r0):
+                for j in range(a_c1 - a_c0):
+                    ra, ca, rb, cb = a_r0 + i, a_c0 + j, b_r0 + i, b_c0 + j
+                    ma = 0.0
+                    mb = 0.0
+                    for x in range(k):
+                        ma = max(ma, phi[ra, ca, x])
+                        mb = max(mb, phi[rb, cb, x])
+                    for x in range(k):
+                        va = phi[ra, ca, x] / ma if ma > 0.0 else 0.0
+                        vb = phi[rb, cb, x] / mb if mb > 0.0 else 0.0
+                        if abs(va - vb) > quantum:
+                            ok = False
+                    for d in range(4):
+                        for x in range(k):
+                            if abs(msgs[d, ra, ca, x] - msgs[d, rb, cb, x]) > quantum:
+                                ok = False
+                if not ok:
+                    break
+        out[t] = ok
+
+
+@njit(cache=True, parallel=True)
+def drawn_utilities(phi, msgs, sendm, inside, set_r, set_c, starts, uniforms, tol, max_sweeps, out):
+    """``out[s, f]``: the utility (sum over ``inside`` of the max-marginal) after clamping the
+    plots of set ``s`` (``set_r/set_c[starts[s]:starts[s + 1]]``) one after the other, each to
+    the class its current beliefs draw with the uniform ``uniforms[f, plot]`` (inverse CDF), BP
+    rerun from the plot after each clamp (:func:`run_from_plot`, to ``tol``). Every (set, draw)
+    pair starts from ``phi`` and ``msgs``, which are left as they are."""
+    rows, cols, k = phi.shape
+    n_sets = starts.shape[0] - 1
+    n_draws = uniforms.shape[0]
+    for task in prange(n_sets * n_draws):
+        s = task // n_draws
+        f = task - s * n_draws
+        lphi = phi.copy()
+        lm = msgs.copy()
+        belief = np.empty(k)
+        for m in range(starts[s], starts[s + 1]):
+            r = set_r[m]
+            c = set_c[m]
+            tot = 0.0
+            for x in range(k):
+                b = lphi[r, c, x] * lm[0, r, c, x] * lm[1, r, c, x] * lm[2, r, c, x] * lm[3, r, c, x]
+                belief[x] = b
+                tot += b
+            if tot <= 0.0:
+                continue
+            u = uniforms[f, r * cols + c] * tot
+            pick = k - 1
+            acc = 0.0
+            for x in range(k):
+                acc += belief[x]
+                if u < acc and belief[x] > 0.0:
+                    pick = x
+                    break
+            while belief[pick] <= 0.0:  # rounding at the top end: the last allowed class
+                pick -= 1
+            for x in range(k):
+                lphi[r, c, x] = 0.0
+            lphi[r, c, pick] = 1.0
+            run_from_plot(lphi, lm, sendm, r, c, tol, max_sweeps)
+        total = 0.0
+        for r in range(rows):
+            for c in range(cols):
+                if not inside[r, c]:
+                    continue
+                sm = 0.0
+                mx = 0.0
+                for x in range(k):
+                    b = lphi[r, c, x] * lm[0, r, c, x] * lm[1, r, c, x] * lm[2, r, c, x] * lm[3, r, c, x]
+                    sm += b
+                    if b > mx:
+                        mx = b
+                if sm > 0.0:
+                    total += mx / sm
+        out[s, f] = total

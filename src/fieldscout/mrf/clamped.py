@@ -11,6 +11,7 @@ the paper's Eq. 4 (its disk sum) and behind the survey strategy's coverage objec
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +21,7 @@ from ..errors import InputError
 from . import _clamped_kernels, _kernels
 from .belief_propagation import Posterior
 
-__all__ = ["PhotoValueWindows", "photo_value_windows"]
+__all__ = ["PhotoValueWindows", "drawn_utilities", "photo_value_windows"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +61,7 @@ def photo_value_windows(
     outcome_likelihoods: ArrayLike | None = None,
     tol: float = 3e-4,
     max_sweeps: int = 50,
+    reuse_tol: float = 0.0,
 ) -> PhotoValueWindows:
     """Expected max-marginals around each candidate after photographing it.
 
@@ -78,6 +80,13 @@ def photo_value_windows(
         (``confusion.T``); default the exact camera (the identity).
     tol, max_sweeps
         Convergence of each windowed BP run.
+    reuse_tol : float
+        When positive, candidates whose BP windows read the same inputs (the window's clipping
+        by the grid's sides, each plot's evidence up to its scale, the messages) within
+        ``reuse_tol`` everywhere share one run: far from the photos and the field's sides a
+        stationary prior's windows are all alike, so a large field costs its distinct windows
+        only. Each shared answer is within about ``reuse_tol`` of its own run (BP is smooth in
+        its inputs; the runs themselves converge to ``tol``). 0: every candidate is run.
     """
     grid = posterior.grid
     k = posterior.model.n_classes
@@ -91,11 +100,88 @@ def photo_value_windows(
     shape = (cand.size, 2 * hr + 1, 2 * hc + 1)
     expected = np.empty(shape)
     now = np.empty(shape)
+    if not reuse_tol >= 0:
+        raise InputError(f"reuse_tol must be >= 0, got {reuse_tol!r}")
     if cand.size:
         r, c = np.divmod(cand, grid.cols)
+        r, c = r.astype(np.int64), c.astype(np.int64)
+        phi = np.ascontiguousarray(posterior.evidence)
+        msgs = np.ascontiguousarray(posterior.messages)
+        bp_r, bp_c = hr + bp_margin, hc + bp_margin
+        run = np.arange(cand.size)
+        source = run
+        if reuse_tol > 0 and cand.size > 1:
+            sig = np.empty(cand.size, dtype=np.uint64)
+            _clamped_kernels.window_signatures(phi, msgs, r, c, bp_r, bp_c, float(reuse_tol), sig)
+            _, first, inverse = np.unique(sig, return_index=True, return_inverse=True)
+            rep = first[inverse.ravel()]
+            agree = np.empty(cand.size, dtype=np.bool_)
+            _clamped_kernels.windows_agree(phi, msgs, r, c, rep, bp_r, bp_c, float(reuse_tol), agree)
+            source = np.where(agree, rep, run)  # a (vanishingly rare) hash collision runs its own
+            run = np.flatnonzero(source == run)
+            slot = np.empty(cand.size, dtype=np.int64)
+            slot[run] = np.arange(run.size)
+            source = slot[source]
+        exp_run = np.empty((run.size, *shape[1:]))
+        now_run = np.empty((run.size, *shape[1:]))
         _clamped_kernels.photo_value_kernel(
+            phi, msgs, _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across),
+            np.ascontiguousarray(lik), r[run], c[run], bp_r, bp_c, hr, hc, float(tol), int(max_sweeps),
+            exp_run, now_run)
+        if run.size == cand.size:
+            expected, now = exp_run, now_run
+        else:
+            expected, now = exp_run[source], now_run[source]
+    return PhotoValueWindows(cand, (hr, hc), expected, now)
+
+
+def drawn_utilities(
+    posterior: Posterior,
+    plot_sets: Sequence[ArrayLike],
+    uniforms: ArrayLike,
+    *,
+    tol: float = 1e-3,
+    max_sweeps: int = 200,
+) -> NDArray[np.float64]:
+    """The utility (Eq. 2) after observing each plot set, its classes drawn from the beliefs.
+
+    For each set and each row ``f`` of ``uniforms``, the plots of the set are clamped one after
+    the other, in the set's order, each to the class that its beliefs given the plots clamped
+    before it (loopy BP, rerun from the plot to ``tol`` after each clamp) draw with the uniform
+    ``uniforms[f, plot]``, by inverse CDF. So the classes are a draw from the model's predictive
+    joint (up to BP's approximation), the same uniforms for every set (common random numbers:
+    sets that share plots are compared on nearly the same draws), and the utility is that of the
+    beliefs at the end: ``E[sum_j max_k P(x_j = k | draw)]`` over rows of ``uniforms`` estimates
+    the set's expected utility without sampling whole fields. Costs the sets' plots, not the
+    field (apart from one copy of the messages per set and row).
+
+    Parameters
+    ----------
+    posterior : Posterior
+        The beliefs the draws start from (the prior, for a design's ranking).
+    plot_sets : sequence of arrays of int
+        Plots inside the field, not yet observed.
+    uniforms : array (F, N)
+        Uniforms in [0, 1), one per draw and plot.
+
+    Returns
+    -------
+    ndarray (len(plot_sets), F)
+    """
+    grid = posterior.grid
+    u = np.ascontiguousarray(uniforms, dtype=np.float64)
+    if u.ndim != 2 or u.shape[1] != grid.n_plots:
+        raise InputError(f"uniforms must have shape (draws, {grid.n_plots}), got {u.shape}")
+    sets = [grid.check_plots(np.atleast_1d(np.asarray(p, dtype=np.int64)), "plot") for p in plot_sets]
+    starts = np.zeros(len(sets) + 1, dtype=np.int64)
+    starts[1:] = np.cumsum([p.size for p in sets])
+    flat = np.concatenate(sets) if sets else np.zeros(0, dtype=np.int64)
+    r, c = np.divmod(flat, grid.cols)
+    out = np.zeros((len(sets), u.shape[0]))
+    if len(sets) and u.shape[0]:
+        _clamped_kernels.drawn_utilities(
             np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
             _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across),
-            np.ascontiguousarray(lik), r.astype(np.int64), c.astype(np.int64), hr + bp_margin, hc + bp_margin,
-            hr, hc, float(tol), int(max_sweeps), expected, now)
-    return PhotoValueWindows(cand, (hr, hc), expected, now)
+            np.ascontiguousarray(posterior.model.mask.reshape(grid.shape)), r.astype(np.int64), c.astype(np.int64),
+            starts, u, float(tol), int(max_sweeps), out)
+    return out

@@ -23,6 +23,22 @@ into the route, in budget, over the budget left, plus one photo over the photos 
 the route with the way home fits the budget, then shortens the route (2-opt, Or-opt). The budget
 arithmetic is the mission's (:func:`fieldscout.costs.affordable`): a route that fits is flyable
 photo by photo.
+
+Large fields
+------------
+Above :data:`LARGE_FIELD_PLOTS` plots (the paper's field has 425; a 100 ha field of 3 m plots
+111 000) three things keep a decision within about a second, and leave smaller fields exactly
+as they were:
+
+* windows that read the same inputs share one clamped-BP run (``reuse_tol`` of
+  :func:`~fieldscout.mrf.clamped.photo_value_windows`): under a stationary prior every window
+  away from the field's sides and the photos is alike, so the prior's values cost a few
+  hundred runs instead of one per plot;
+* :func:`thinned_candidates`: the photos are chosen among the plots the budget can reach,
+  thinned to a square lattice of about :data:`TARGET_CANDIDATES` plots (every 4th row and
+  column of a 333 x 333 field), plus the plots a plan must keep (a design's);
+* :meth:`CoverageValues.updated` recomputes only the candidates whose windows the new photos
+  moved, so a re-plan costs the photos since the last one, not the field.
 """
 
 from __future__ import annotations
@@ -42,11 +58,21 @@ from ..mrf.belief_propagation import Posterior
 from ..mrf.clamped import photo_value_windows
 from ..planning.ordering import polish_path
 
-__all__ = ["OBJECTIVES", "CoverageValues", "Objective", "RoutePlan", "objective_values", "plan_coverage",
-           "route_budget"]
+__all__ = ["LARGE_FIELD_PLOTS", "OBJECTIVES", "REUSE_TOL", "TARGET_CANDIDATES", "CoverageValues", "Objective",
+           "RoutePlan", "objective_values", "plan_coverage", "route_budget", "thinned_candidates"]
 
 Objective = Literal["coverage", "sectors"]
 OBJECTIVES: tuple[str, ...] = ("coverage", "sectors")
+
+#: Fields with more plots than this are "large": windows with the same inputs share their run,
+#: and the survey thins its candidates (:func:`thinned_candidates`). Every field up to it (the
+#: paper's 17 x 25, the shipped real fields) is planned exactly as before.
+LARGE_FIELD_PLOTS = 2500
+#: Inputs of two windows that agree within this share one run on a large field: 10 times below
+#: the runs' own tolerance (1e-3), so a shared ``a(i, j)`` moves by about 1e-4 at most.
+REUSE_TOL = 1e-4
+#: About this many candidate photos on a large field (:func:`thinned_candidates`).
+TARGET_CANDIDATES = 8000
 
 _SIDE_UP, _SIDE_DOWN, _SIDE_LEFT, _SIDE_RIGHT, _SELF = 0, 1, 2, 3, 4
 
@@ -84,20 +110,24 @@ class CoverageValues:
     @classmethod
     def from_posterior(cls, posterior: Posterior, half: tuple[int, int], candidates: ArrayLike | None = None, *,
                        outcome_likelihoods: ArrayLike | None = None, tol: float = 1e-3,
-                       bp_margin: int = 0) -> CoverageValues:
+                       bp_margin: int = 0, reuse_tol: float | None = None) -> CoverageValues:
         """Compute ``a(i, j)`` for ``candidates`` (default: every unobserved plot inside the field)
         in windows of half-widths ``half`` (rows, cols).
 
         ``tol`` 1e-3 and no BP margin keep every ``a(i, j)`` within ~0.002 of a full-grid
-        computation on the paper's models at a third of the cost of tol 3e-4 with a margin."""
+        computation on the paper's models at a third of the cost of tol 3e-4 with a margin.
+        ``reuse_tol``: windows whose inputs agree within it share one run (default
+        :data:`REUSE_TOL` on fields above :data:`LARGE_FIELD_PLOTS` plots, else 0: none)."""
         grid = posterior.grid
         inside = posterior.model.mask
         if candidates is None:
             cand = np.flatnonzero(inside & ~posterior.observed_mask)
         else:
             cand = grid.check_plots(np.atleast_1d(np.asarray(candidates, dtype=np.int64)), "candidate plot")
+        if reuse_tol is None:
+            reuse_tol = REUSE_TOL if grid.n_plots > LARGE_FIELD_PLOTS else 0.0
         pv = photo_value_windows(posterior, cand, half, outcome_likelihoods=outcome_likelihoods, tol=tol,
-                                 bp_margin=bp_margin)
+                                 bp_margin=bp_margin, reuse_tol=reuse_tol)
         dr, dc = pv.offsets()
         r, c = np.divmod(cand, grid.cols)
         rr = r[:, None, None] + dr[None]
@@ -115,28 +145,28 @@ class CoverageValues:
         return cls(cand.astype(np.int64), plots.astype(np.int64), value, valid,
                    np.ascontiguousarray(np.broadcast_to(side, plots.shape)), now, (int(half[0]), int(half[1])))
 
-
     def updated(self, before: Posterior, after: Posterior, half: tuple[int, int], *,
                 outcome_likelihoods: ArrayLike | None = None, change_tol: float = 0.005,
-                tol: float = 1e-3) -> CoverageValues:
+                tol: float = 1e-3, reuse_tol: float | None = None) -> CoverageValues:
         """These values after new evidence: candidates whose window saw a max-marginal move by
-        more than ``change_tol`` are recomputed, the others kept; observed plots leave."""
+        more than ``change_tol`` are recomputed, the others kept; observed plots leave. The
+        candidates stay these values' (less those observed since)."""
         grid = after.grid
-        inside = after.model.mask
+        observed = after.observed_mask
         moved = np.abs(after.max_marginals() - before.max_marginals()) > change_tol
-        moved |= after.observed_mask & ~before.observed_mask
+        moved |= observed & ~before.observed_mask
         near = _box_dilate(moved.reshape(grid.shape), half[0] + 1, half[1] + 1).ravel()
-        keep_rows = ~near[self.candidates] & ~after.observed_mask[self.candidates]
-        fresh_plots = np.flatnonzero(near & inside & ~after.observed_mask)
+        keep_rows = ~near[self.candidates] & ~observed[self.candidates]
+        fresh_plots = self.candidates[near[self.candidates] & ~observed[self.candidates]]
         fresh = CoverageValues.from_posterior(after, half, fresh_plots, outcome_likelihoods=outcome_likelihoods,
-                                              tol=tol)
+                                              tol=tol, reuse_tol=reuse_tol)
         order = np.argsort(np.concatenate([self.candidates[keep_rows], fresh.candidates]), kind="stable")
 
         def merge(a: NDArray, b: NDArray) -> NDArray:
             return np.concatenate([a[keep_rows], b])[order]
 
         now = after.max_marginals().copy()
-        now[~inside | after.observed_mask] = 1.0
+        now[~after.model.mask | observed] = 1.0
         return CoverageValues(merge(self.candidates, fresh.candidates), merge(self.plots, fresh.plots),
                               merge(self.value, fresh.value), merge(self.valid, fresh.valid),
                               merge(self.side, fresh.side), now, self.half)
@@ -153,6 +183,38 @@ def _box_dilate(mask: NDArray[np.bool_], hr: int, hc: int) -> NDArray[np.bool_]:
     c0, c1 = np.clip(c - hc, 0, cols), np.clip(c + hc + 1, 0, cols)
     total = s[r1][:, c1] - s[r0][:, c1] - s[r1][:, c0] + s[r0][:, c0]
     return total > 0
+
+
+def thinned_candidates(posterior: Posterior, cost_model: CostModel, budget: float, start: int, launch: int, *,
+                       keep: ArrayLike = (), target: int = TARGET_CANDIDATES) -> NDArray[np.int64] | None:
+    """The candidate photos of a large field; ``None`` (every plot) up to :data:`LARGE_FIELD_PLOTS`.
+
+    The unobserved plots inside the field that a flight from ``start`` could photograph and
+    still get back to ``launch`` within ``budget`` (no plan can hold any other), on a square
+    lattice of stride ``s``, the smallest that leaves at most about ``target`` of them
+    (``s = ceil(sqrt(reachable / target))``, rows and columns ``s // 2 mod s``), together with
+    the unobserved plots of ``keep``. Sorted.
+
+    With a few hundred photos on a field of 10^5 plots the photos lie far apart, and a photo
+    moved by up to ``s // 2`` plots (6 m on a 333 x 333 field of 3 m plots) tells about as much;
+    a dense systematic design is still flown whole when it is worth it (its plots are kept).
+    """
+    grid = posterior.grid
+    free = posterior.model.mask & ~posterior.observed_mask
+    if grid.n_plots <= LARGE_FIELD_PLOTS:
+        return None
+    plots = np.flatnonzero(free)
+    need = cost_model.budget_per_m * grid.distance_m(start, plots, cost_model.metric) \
+        + cost_model.budget_per_observation
+    if cost_model.return_to_launch:
+        need = need + cost_model.budget_per_m * grid.distance_m(plots, launch, cost_model.metric)
+    plots = plots[need <= budget + 1e-9]
+    stride = max(1, int(np.ceil(np.sqrt(plots.size / max(int(target), 1)))))
+    r, c = np.divmod(plots, grid.cols)
+    lattice = plots[(r % stride == stride // 2) & (c % stride == stride // 2)]
+    extra = np.asarray(keep, dtype=np.int64).ravel()
+    extra = extra[free[extra]] if extra.size else extra
+    return np.union1d(lattice, extra).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -257,13 +319,22 @@ def _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid):
 
 @njit(cache=True)
 def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plots, value, valid, side, xy,
-            cand_r, cand_c, reach_r, reach_c, euclid, per_m, per_photo, budget, used, slots_left, sectors):
+            cand_r, cand_c, reach_r, reach_c, euclid, per_m, per_photo, budget, used, slots_left, sectors,
+            lazy=False):
     """Add photos by gain per share of resources while the route fits; returns the new route
     length, the budget used, the photos left and the gain added.
 
     Exact and incremental: a candidate's gain depends only on the plots of its window, so after
     a photo only candidates within ``reach`` of it are re-scored; its cheapest insertion changes
-    only if the route edge it used was split (recomputed) or a new edge is cheaper (checked)."""
+    only if the route edge it used was split (recomputed) or a new edge is cheaper (checked).
+
+    ``lazy`` (large fields): a candidate whose edge was split is not rescanned at once. Its old
+    insertion cost stays as a lower bound (every other edge cost at least as much, and a new
+    edge that costs less is then its cheapest, checked as before), and it is rescanned only when
+    that bound would make it the next photo. The photo chosen is the same (the best ratio, the
+    first on ties) but for ties between edges of equal cost, broken by route order at the time
+    of the rescan; with thousands of free photos (the paper's model on a large field) most
+    rescans are never needed."""
     n = xy.shape[0]
     scratch = np.empty(5)
     total = 0.0
@@ -274,6 +345,7 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
         if not chosen[t]:
             gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch)
             ins[t], pos[t] = _cheapest_insertion(route_x, route_y, length, has_end, xy[t, 0], xy[t, 1], euclid)
+    stale = np.zeros(n, dtype=np.bool_)
     while slots_left > 0:
         best_ratio = -1.0
         bi = -1
@@ -290,6 +362,10 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
                 bi = t
         if bi < 0:
             break
+        if stale[bi]:  # its ratio was a bound: rescan, and choose again
+            ins[bi], pos[bi] = _cheapest_insertion(route_x, route_y, length, has_end, xy[bi, 0], xy[bi, 1], euclid)
+            stale[bi] = False
+            continue
         bpos = pos[bi]
         bcost = per_m * ins[bi] + per_photo
         for p in range(length, bpos + 1, -1):
@@ -313,17 +389,21 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
                 gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch)
             x = xy[t, 0]
             y = xy[t, 1]
-            if pos[t] == bpos:  # its edge was split: look again everywhere
-                ins[t], pos[t] = _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid)
-                continue
-            if pos[t] > bpos:
-                pos[t] += 1
+            if not stale[t]:
+                if pos[t] == bpos:  # its edge was split: look again everywhere
+                    if not lazy:
+                        ins[t], pos[t] = _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid)
+                        continue
+                    stale[t] = True  # (lazy) ins[t] is now a lower bound
+                elif pos[t] > bpos:
+                    pos[t] += 1
             for p in (bpos, bpos + 1):
                 if p < n_gaps:
                     e = _edge_cost(route_x, route_y, length, p, x, y, euclid)
                     if e < ins[t]:
                         ins[t] = e
                         pos[t] = p
+                        stale[t] = False
     return length, used, slots_left, total
 
 
@@ -339,6 +419,36 @@ def _set_values(starts, members, plots, value, valid, side, now, sectors):
     base = 0.0
     for j in range(n):
         base += now[j]
+    if not sectors:
+        # facility location needs only the best informant of each plot beside itself and its
+        # own photo (:func:`_plot_value`): the same sums, without the per-side bookkeeping
+        top = np.zeros(n)
+        own = np.zeros(n)
+        for s in range(n_sets):
+            gain = 0.0
+            for m in range(starts[s], starts[s + 1]):
+                t = members[m]
+                for q in range(plots.shape[1]):
+                    if valid[t, q]:
+                        j = plots[t, q]
+                        a = value[t, q]
+                        mine = side[t, q] == _SELF
+                        if a <= (own[j] if mine else top[j]):
+                            continue  # no change of the plot's value
+                        before = 1.0 if own[j] >= 1.0 else max(now[j], max(top[j], own[j]))
+                        if mine:
+                            own[j] = a
+                        else:
+                            top[j] = a
+                        gain += (1.0 if own[j] >= 1.0 else max(now[j], max(top[j], own[j]))) - before
+            out[s] = base + gain
+            for m in range(starts[s], starts[s + 1]):
+                t = members[m]
+                for q in range(plots.shape[1]):
+                    if valid[t, q]:
+                        top[plots[t, q]] = 0.0
+                        own[plots[t, q]] = 0.0
+        return out
     for s in range(n_sets):
         gain = 0.0
         for m in range(starts[s], starts[s + 1]):
@@ -447,7 +557,7 @@ def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel
                                     values.value, values.valid, values.side, xy_all, cand_r.astype(np.int64),
                                     cand_c.astype(np.int64), int(reach_r), int(reach_c), euclid,
                                     cost_model.budget_per_m, cost_model.budget_per_observation, float(budget), used,
-                                    int(slots) - len(keep), objective == "sectors")
+                                    int(slots) - len(keep), objective == "sectors", grid.n_plots > LARGE_FIELD_PLOTS)
     order = [int(cand[i]) for i in rid[1: length - (1 if has_end else 0)]]
     order = _shorten(grid, cost_model, start, order, launch)
     return RoutePlan(tuple(order), route_budget(grid, cost_model, start, order, launch), float(gain))

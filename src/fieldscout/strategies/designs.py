@@ -42,6 +42,20 @@ Each scored (design, field) pair is one BP run (~0.5 ms screening, ~1.5 ms scori
 Above :data:`COARSE_ABOVE_PLOTS` plots the catalogue is coarser (about 20 line counts per
 orientation, a few steps beyond 6), fewer fields are sampled, the screen uses one field and
 fewer designs are scored. Rankings, sampled fields and flight orders are cached in-process.
+
+Large fields
+------------
+Above :data:`~fieldscout.strategies.coverage.LARGE_FIELD_PLOTS` plots (a 100 ha field of 3 m
+plots has 111 000) sampling whole fields (200 Gibbs sweeps each) and running BP over the field
+for every design would take minutes. There the expected CES is estimated without either
+(:func:`drawn_scores`): for each of the ranking draws the design's plots are given classes one
+after the other, each drawn from the prior's beliefs given the classes drawn before it (loopy
+BP rerun from the plot: the cost is the design's photos, not the field), with the same uniforms
+for every design, and the utility of the beliefs at the end divided by N is the draw's
+expected CES. On 40 x 50 M1 / M2 fields its design means correlate at 0.9999 with the sampled-
+field scores (32 draws, 12 designs; within 0.003). The screen's coverage values are computed
+for the fitted designs' plots only, windows with the same inputs sharing one run. The realised
+CES of the ranking (``ChosenDesign.realised_ces``) is then NaN: no whole field is drawn.
 """
 
 from __future__ import annotations
@@ -56,17 +70,21 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from ..costs import CostModel
 from ..errors import InputError
 from ..grid import FieldGrid
+from ..mrf.belief_propagation import Posterior
+from ..mrf.clamped import drawn_utilities
 from ..mrf.model import PairwiseMRF
 from ..planning import NavigationTask
-from .coverage import objective_values
+from .coverage import LARGE_FIELD_PLOTS, objective_values
 
 __all__ = [
     "COARSE_ABOVE_PLOTS",
+    "DRAWN_ABOVE_PLOTS",
     "RANKING_SEED_SALT",
     "RULES",
     "TODAY_LATTICES",
@@ -118,6 +136,8 @@ COARSE_ABOVE_PLOTS = 2500
 #: Above this many plots the ranking samples fewer fields (and keeps fewer finalists) in
 #: proportion: the paper's 425-plot field gets the full 16.
 SAMPLE_PLOTS = 500
+#: Above this many plots designs are ranked by :func:`drawn_scores` (no whole fields sampled).
+DRAWN_ABOVE_PLOTS = LARGE_FIELD_PLOTS
 #: Along-line steps of the full catalogue (every plot .. every 6th plot of a line).
 MAX_STEP = 6
 #: Slack of every budget comparison, as in the mission (``MissionView.affordable_mask``).
@@ -380,11 +400,18 @@ class _Legs:
     def __init__(self, grid: FieldGrid, metric: str):
         self.cols = grid.cols
         self.table = grid.distance_m(0, np.arange(grid.n_plots), metric).reshape(grid.shape)  # type: ignore[arg-type]
+        self._rows: dict[int, NDArray[np.float64]] = {}
 
     def __call__(self, a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
         ra, ca = np.divmod(a, self.cols)
         rb, cb = np.divmod(b, self.cols)
         return self.table[np.abs(ra - rb), np.abs(ca - cb)]
+
+    def to_all(self, plot: int) -> NDArray[np.float64]:
+        """The same values from ``plot`` to every plot, kept per plot (the start, the launch)."""
+        if plot not in self._rows:
+            self._rows[plot] = self(plot, np.arange(self.table.size))
+        return self._rows[plot]
 
 
 @dataclass(frozen=True)
@@ -401,61 +428,71 @@ def _fly(seq: NDArray[np.int64], grid: FieldGrid, cm: CostModel, budget: float, 
     """Fly ``seq`` as the mission flies a plan, and with ``fill`` top it up.
 
     The mission skips a plot whose leg, photo (and return from it) no longer fit the remaining
-    budget, and goes on with the rest of the plan; it stops at the sampling limit. Each pass
-    below does the same, one vectorised run of consecutively affordable plots at a time. With
-    ``fill``, further passes over the skipped plots (in sequence order) follow until a pass
-    adds none: then not one plot of the design fits any more. The arithmetic is the mission's
-    (``remaining = budget - budget_use(distance, photos)``, distance accumulated leg by leg,
-    ``need = per_m * leg + per_photo (+ per_m * return)``, 1e-9 slack), so a mission flying the
-    result flies every plot of it.
+    budget, and goes on with the rest of the plan; it stops at the sampling limit. A pass below
+    does the same, plot after plot (compiled). With ``fill``, further passes over the skipped
+    plots (in sequence order) follow until a pass adds none: then not one plot of the design
+    fits any more. The arithmetic is the mission's (``remaining = budget - budget_use(distance,
+    photos)``, distance accumulated leg by leg, ``need = per_m * leg + per_photo (+ per_m *
+    return)``, 1e-9 slack), so a mission flying the result flies every plot of it.
     """
     dist_m = _Legs(grid, cm.metric) if legs_m is None else legs_m
     per_m, per_photo = cm.budget_per_m, cm.budget_per_observation
     seq = np.asarray(seq, dtype=np.int64)
-    home = dist_m(seq, launch) if cm.return_to_launch and seq.size else None
-    taken = np.zeros(seq.size, dtype=bool)
-    flown: list[NDArray[np.int64]] = []
-    pos, dist, n = int(start), 0.0, 0
-    while n < max_observations:
-        todo = np.flatnonzero(~taken)
+    if seq.size:
+        # a plot that even a flight straight from the start (and home) cannot afford is never
+        # flown (the triangle inequality): leaving it out changes nothing and saves the work on
+        # large fields, where most of a long design lies out of reach of a tight budget
+        direct = per_m * dist_m.to_all(start)[seq] + per_photo
+        if cm.return_to_launch:
+            direct = direct + per_m * dist_m.to_all(launch)[seq]
+        seq = np.ascontiguousarray(seq[direct <= budget + 1e-6 + 1e-12 * abs(budget)])
+    home = dist_m.to_all(launch)[seq] if cm.return_to_launch else np.zeros(seq.size)
+    order = np.empty(seq.size, dtype=np.int64)
+    # no plot is affordable once the budget left is below a photo, the shortest leg between two
+    # plots and the shortest way home: the passes stop there (the same result, sooner)
+    floor = per_photo + per_m * (float(dist_m.table.ravel()[1:].min()) if dist_m.table.size > 1 else 0.0) + (
+        per_m * float(home.min()) if seq.size and cm.return_to_launch else 0.0)
+    n, pos, dist = _fly_kernel(seq, np.ascontiguousarray(dist_m.table), dist_m.cols, float(per_m),
+                               float(per_photo), np.ascontiguousarray(home), bool(cm.return_to_launch),
+                               float(budget), int(start), int(max_observations), bool(fill), float(floor), order)
+    back = float(dist_m(pos, launch)) if cm.return_to_launch and n else 0.0
+    return _Flight(order[:n].copy(), dist, float(cm.budget_use(dist + back, n)))
+
+
+@njit(cache=True)
+def _fly_kernel(seq, table, cols, per_m, per_photo, home, has_home, budget, start, max_obs, fill, floor, order):
+    """The passes of :func:`_fly`: ``order[:n]`` the plots flown; returns (n, last plot, metres).
+
+    ``floor``: no plot other than the one the UAV is over needs less (see :func:`_fly`)."""
+    taken = np.zeros(seq.shape[0], dtype=np.bool_)
+    pos = start
+    dist = 0.0
+    n = 0
+    while n < max_obs:
         added = 0
-        k = 0
-        chunk = 64  # a tight budget stops a run early: look ahead in growing chunks
-        while k < todo.size and n < max_observations:
-            rest = todo[k:k + chunk]
-            stops = np.concatenate(([pos], seq[rest]))
-            legs = dist_m(stops[:-1], stops[1:])
-            # add.accumulate adds leg after leg, as the vehicle does: bit-identical distances
-            cum = np.cumsum(np.concatenate(([dist], legs)))
-            remaining = budget - cm.budget_use(cum[:-1], n + np.arange(rest.size))
-            need = per_m * legs + per_photo
-            if home is not None:
-                need = need + per_m * home[rest]
-            ok = need <= remaining + _EPS
-            run = min(rest.size if ok.all() else int(np.argmin(ok)), max_observations - n)
-            if run:
-                taken[rest[:run]] = True
-                flown.append(seq[rest[:run]])
-                pos, dist, n = int(seq[rest[run - 1]]), float(cum[run]), n + run
-                k += run
-                added += run
-                chunk *= 4
-                continue
-            # the next plot does not fit from here: the mission skips on to the first that does
-            rest = todo[k:]
-            leg0 = dist_m(pos, seq[rest])
-            need0 = per_m * leg0 + per_photo
-            if home is not None:
-                need0 = need0 + per_m * home[rest]
-            ok0 = need0 <= budget - cm.budget_use(dist, n) + _EPS
-            if not ok0.any():
+        for i in range(seq.shape[0]):
+            if n >= max_obs:
                 break
-            k += int(np.argmax(ok0))
+            remaining = budget - (per_m * dist + per_photo * n)
+            if n > 0 and remaining + 1e-9 < floor * (1.0 - 1e-12):
+                break  # the UAV is over a photographed plot: nothing else fits any more
+            if taken[i]:
+                continue
+            p = seq[i]
+            leg = table[abs(pos // cols - p // cols), abs(pos % cols - p % cols)]
+            need = per_m * leg + per_photo
+            if has_home:
+                need = need + per_m * home[i]
+            if need <= remaining + 1e-9:
+                taken[i] = True
+                order[n] = p
+                dist = dist + leg
+                pos = p
+                n += 1
+                added += 1
         if not fill or added == 0:
             break
-    plots = np.concatenate(flown) if flown else np.zeros(0, dtype=np.int64)
-    back = float(dist_m(pos, launch)) if cm.return_to_launch and n else 0.0
-    return _Flight(plots, dist, float(cm.budget_use(dist + back, n)))
+    return n, pos, dist
 
 
 def _check_mission(grid: FieldGrid, budget: float, start: int, launch: int, max_observations: int,
@@ -656,7 +693,8 @@ class ChosenDesign:
     ces_se : float
         Standard error of that mean (over fields).
     realised_ces : float
-        The mean CES of the MPM map on the same fields (the noisier estimate).
+        The mean CES of the MPM map on the same fields (the noisier estimate); NaN above
+        :data:`DRAWN_ABOVE_PLOTS` plots (ranked without sampled fields).
     samples : int
         Fields it was scored on.
     rule : str
@@ -729,19 +767,73 @@ def _sampled_fields(model: PairwiseMRF, mkey: bytes, samples: int, seed: int) ->
 
 
 _COVERAGE: OrderedDict[bytes, Any] = OrderedDict()
+_PRIORS: OrderedDict[bytes, Posterior] = OrderedDict()
+_UNIFORMS: OrderedDict[tuple, NDArray[np.float64]] = OrderedDict()
 
 
-def _prior_coverage(model: PairwiseMRF, mkey: bytes) -> Any:
-    """The prior's coverage values (what one photo tells around it), cached per model."""
+def _prior_coverage(model: PairwiseMRF, mkey: bytes, plots: ArrayLike | None = None) -> Any:
+    """The prior's coverage values (what one photo tells around it), cached per model; for
+    ``plots`` only (not cached) when given."""
     from ..quality import influence_extent
     from .coverage import CoverageValues
 
+    if plots is not None:
+        return CoverageValues.from_posterior(prior_posterior(model, mkey), influence_extent(model),
+                                             np.unique(np.asarray(plots, dtype=np.int64)))
     if mkey not in _COVERAGE:
         _COVERAGE[mkey] = CoverageValues.from_posterior(model.posterior(), influence_extent(model))
         if len(_COVERAGE) > 8:
             _COVERAGE.popitem(last=False)
     _COVERAGE.move_to_end(mkey)
     return _COVERAGE[mkey]
+
+
+def prior_posterior(model: PairwiseMRF, mkey: bytes | None = None, known: Posterior | None = None) -> Posterior:
+    """``model.posterior()``, cached per model; ``known``: a posterior of ``model`` without
+    evidence that the caller has already computed (it is remembered instead)."""
+    mkey = _model_key(model) if mkey is None else mkey
+    if mkey not in _PRIORS:
+        if known is not None and known.model is model and not known.observed and not known.likelihoods:
+            _PRIORS[mkey] = known
+        else:
+            _PRIORS[mkey] = model.posterior(on_nonconvergence="ignore")
+        if len(_PRIORS) > 4:
+            _PRIORS.popitem(last=False)
+    _PRIORS.move_to_end(mkey)
+    return _PRIORS[mkey]
+
+
+def ranking_draws(n_plots: int, samples: int) -> int:
+    """Fields (or draws) a ranking averages over: ``samples`` up to :data:`SAMPLE_PLOTS` plots,
+    fewer in proportion above (at least 4): a larger field averages over more plots per field."""
+    n_fields = int(samples) if n_plots <= SAMPLE_PLOTS else max(4, math.ceil(samples * SAMPLE_PLOTS / n_plots))
+    return min(n_fields, int(samples))
+
+
+def _uniforms(n_plots: int, draws: int, seed: int) -> NDArray[np.float64]:
+    key = (n_plots, draws, seed)
+    if key not in _UNIFORMS:
+        _UNIFORMS[key] = np.random.default_rng([RANKING_SEED_SALT, seed, 1]).random((draws, n_plots))
+        if len(_UNIFORMS) > 4:
+            _UNIFORMS.popitem(last=False)
+    _UNIFORMS.move_to_end(key)
+    return _UNIFORMS[key]
+
+
+def drawn_scores(model: PairwiseMRF, plot_sets: Sequence[ArrayLike], draws: int, seed: int = 0,
+                 ) -> NDArray[np.float64]:
+    """Expected CES of each plot set, shape (sets, draws), without sampling whole fields.
+
+    Per draw, the set's plots get classes one after the other, each drawn from the prior's
+    beliefs given those drawn before it (:func:`fieldscout.mrf.clamped.drawn_utilities`; the
+    same uniforms, seeded by ``[RANKING_SEED_SALT, seed]``, for every set), and the utility of
+    the final beliefs over the plots inside the field, divided by their number, is the draw's
+    expected CES: the estimate :func:`design_scores` makes on sampled fields, at the cost of the
+    sets' photos. Used above :data:`DRAWN_ABOVE_PLOTS` plots."""
+    mkey = _model_key(model)
+    u = _uniforms(model.grid.n_plots, int(draws), int(seed))
+    util = drawn_utilities(prior_posterior(model, mkey), [np.asarray(p, dtype=np.int64) for p in plot_sets], u)
+    return util / float(model.mask.sum())
 
 
 def design_cache_info() -> dict[str, int]:
@@ -754,6 +846,8 @@ def clear_design_cache() -> None:
     _RANKINGS.clear()
     _FIELDS.clear()
     _COVERAGE.clear()
+    _PRIORS.clear()
+    _UNIFORMS.clear()
     _CATALOGUES.clear()
     _ORDERS_CACHE.clear()
     _STATS.update(hits=0, misses=0)
@@ -787,24 +881,40 @@ def _prune(cands: list[tuple[Design, Order, _Flight]], n_plots: int) -> list[tup
     if len(kept) < 2:
         return kept
     # subsets: observing fewer of the same plots never raises the expected utility
-    member = np.zeros((len(kept), n_plots), dtype=bool)
-    for i, (_, _, f) in enumerate(kept):
-        member[i, f.plots] = True
-    words = _pack_words(member)
-    size = member.sum(axis=1)
-    dominated = np.zeros(len(kept), dtype=bool)
-    for i in range(len(kept)):
-        # A is inside B when no word of A has a bit that B lacks
-        inside = ~np.any(words[i] & ~words, axis=1)
-        dominated[i] = np.any(inside & (size > size[i]))
+    starts = np.zeros(len(kept) + 1, dtype=np.int64)
+    starts[1:] = np.cumsum([f.plots.size for _, _, f in kept])
+    flat = np.concatenate([f.plots for _, _, f in kept]).astype(np.int64)
+    dominated = np.zeros(len(kept), dtype=np.bool_)
+    _dominated(flat, starts, int(n_plots), dominated)
     return [c for c, d in zip(kept, dominated, strict=True) if not d]
 
 
-def _pack_words(member: NDArray[np.bool_]) -> NDArray[np.uint64]:
-    """Boolean rows as bitsets of 64-bit words (a subset test per pair is then ~N/64 ANDs)."""
-    bytes_ = np.packbits(member, axis=1)
-    pad = (-bytes_.shape[1]) % 8
-    return np.ascontiguousarray(np.pad(bytes_, ((0, 0), (0, pad)))).view(np.uint64)
+@njit(cache=True)
+def _dominated(flat, starts, n_plots, out):
+    """``out[i]``: the plots of set i (``flat[starts[i]:starts[i + 1]]``, distinct) all lie in
+    a larger set. Sets are bitsets of 64-bit words; a pair is given up at the first plot of i
+    (checked from its last: a flight's far end tells designs apart) that the other lacks."""
+    n_sets = starts.shape[0] - 1
+    words = np.zeros((n_sets, (n_plots + 63) // 64), dtype=np.uint64)
+    one = np.uint64(1)
+    for s in range(n_sets):
+        for m in range(starts[s], starts[s + 1]):
+            p = flat[m]
+            words[s, p >> 6] |= one << np.uint64(p & 63)
+    for i in range(n_sets):
+        size_i = starts[i + 1] - starts[i]
+        for j in range(n_sets):
+            if starts[j + 1] - starts[j] <= size_i:
+                continue
+            inside = True
+            for m in range(starts[i + 1] - 1, starts[i] - 1, -1):
+                p = flat[m]
+                if (words[j, p >> 6] >> np.uint64(p & 63)) & one == 0:
+                    inside = False
+                    break
+            if inside:
+                out[i] = True
+                break
 
 
 def _scores(model: PairwiseMRF, plots: NDArray[np.int64], fields: NDArray[np.int8],
@@ -896,16 +1006,22 @@ def best_design(
         return _RANKINGS[key]
     _STATS["misses"] += 1
     n = grid.n_plots
-    # a larger field averages its CES over more plots: fewer fields give the same precision
     # a larger field averages over more plots per sampled field: fewer fields give the same precision
-    n_fields = int(samples) if n <= SAMPLE_PLOTS else max(4, math.ceil(samples * SAMPLE_PLOTS / n))
-    n_fields = min(n_fields, int(samples))
-    fields = _sampled_fields(model, mkey, n_fields, int(seed))
+    n_fields = ranking_draws(n, int(samples))
+    drawn = n > DRAWN_ABOVE_PLOTS
+    fields = None if drawn else _sampled_fields(model, mkey, n_fields, int(seed))
+
+    def score(plot_sets: Sequence[NDArray[np.int64]]) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        if fields is not None:
+            return [_scores(model, p, fields) for p in plot_sets]
+        exp = drawn_scores(model, plot_sets, n_fields, int(seed))
+        return [(e, np.full(n_fields, np.nan)) for e in exp]
+
     if rule == "densest-whole":
         name, plots = densest_whole(model, cost_model, budget, start, launch, max_observations)
         arr = np.asarray(plots, dtype=np.int64)
         flight = _fly(arr, grid, cost_model, budget, start, launch, max_observations, fill=False)
-        expected, realised = _scores(model, arr, fields)
+        expected, realised = score([arr])[0]
         params = _today(grid, model.mask, name).params
         chosen = ChosenDesign(name, params, "serpentine", tuple(plots), flight.budget_used, float(expected.mean()),
                               _se(expected), float(realised.mean()), n_fields, rule, 1, 1)
@@ -928,17 +1044,21 @@ def best_design(
         if screen_by == "coverage":
             # the coverage objective of each design under the prior (no BP per design): on the
             # paper's models it ranks the design the full scoring picks within its top 12
-            values = _prior_coverage(model, mkey)
+            # (on a large field for the fitted designs' plots only: the rest count for nothing)
+            values = _prior_coverage(model, mkey, np.concatenate([f.plots for _, _, f in pruned])
+                                     if drawn else None)
             rough = objective_values(values, [f.plots for _, _, f in pruned], "coverage")
-        else:
+        elif fields is not None:
             rough = np.array([_scores(model, f.plots, fields[:screen], tol=screen_tol)[0].mean()
                               for _, _, f in pruned])
+        else:
+            rough = drawn_scores(model, [f.plots for _, _, f in pruned], screen, int(seed)).mean(axis=1)
         # stable: ties keep the catalogue order
         best_first = np.argsort(-rough, kind="stable")[:keep]
         finalists = [pruned[i] for i in np.sort(best_first)]
         log.info("screened %d designs (%s); scoring the best %d on %d fields",
                  len(pruned), screen_by, len(finalists), n_fields)
-    scores = [_scores(model, f.plots, fields) for _, _, f in finalists]
+    scores = score([f.plots for _, _, f in finalists])
     means = np.array([e.mean() for e, _ in scores])
     used = np.array([f.budget_used for _, _, f in finalists])
     rank = np.lexsort((np.arange(len(finalists)), used, -means))  # CES, then budget, then catalogue

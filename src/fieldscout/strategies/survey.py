@@ -17,6 +17,14 @@ budget and photos then left: that is where the photos seen so far pay, by placin
 the map is still uncertain. When the mission learns the field, the re-plans use the re-estimated
 prior. Because the best systematic design is one of the candidates, the plan flown is expected to
 map at least as well as that design (up to the noise of the ranking fields).
+
+On a large field (above :data:`~fieldscout.strategies.coverage.LARGE_FIELD_PLOTS` plots, e.g.
+a 100 ha field of 333 x 333 plots) the same plan is made within about a second per decision:
+the portfolio is scored by :func:`~fieldscout.strategies.designs.drawn_scores` (the designs'
+photos drawn from the prior one after the other; no whole fields sampled), the chosen photos
+come from :func:`~fieldscout.strategies.coverage.thinned_candidates` (the reachable plots on a
+lattice of about 8000, and the design's plots), and the take-off's coverage values are carried
+into the first re-plan and updated there only where the photos moved the beliefs.
 """
 
 from __future__ import annotations
@@ -33,10 +41,26 @@ from ..errors import InputError
 from ..quality import influence_extent
 from ..validation import check_integer, check_number
 from .base import MissionView, StrategyBase
-from .coverage import OBJECTIVES, CoverageValues, RoutePlan, plan_coverage, route_budget
-from .designs import _model_key, _sampled_fields, best_design, design_scores
+from .coverage import (
+    LARGE_FIELD_PLOTS,
+    OBJECTIVES,
+    CoverageValues,
+    RoutePlan,
+    plan_coverage,
+    route_budget,
+    thinned_candidates,
+)
+from .designs import (
+    _model_key,
+    _sampled_fields,
+    best_design,
+    design_scores,
+    drawn_scores,
+    prior_posterior,
+    ranking_draws,
+)
 
-__all__ = ["Survey", "SurveyChoice"]
+__all__ = ["Survey", "SurveyChoice", "compile_survey_kernels"]
 
 log = logging.getLogger(__name__)
 
@@ -148,7 +172,10 @@ class Survey(StrategyBase):
             plan = list(chosen.plots)
             self.in_design_ = True  # flown whole: no re-plan until it is done
         elif self.choice_ is None:
-            self.choice_ = choose_survey(view, self.shares, self.objectives, self.samples)
+            self.choice_, values = _choose(view, self.shares, self.objectives, self.samples)
+            if values is not None and view.grid.n_plots > LARGE_FIELD_PLOTS:
+                # a large field's first re-plan updates these where the photos moved the beliefs
+                self.values_ = (view.posterior, values)
             self.committed_ = list(self.choice_.committed)
             plan = list(self.choice_.plots)
             self.cadence_ = max(self.replan_every, -(-len(plan) // self.max_replans))
@@ -173,7 +200,9 @@ class Survey(StrategyBase):
         if prev is not None and prev[0].model is view.model:
             values = prev[1].updated(prev[0], post, half, outcome_likelihoods=view.camera)
         else:  # the first re-plan, or the prior was re-estimated: everything moved
-            values = CoverageValues.from_posterior(post, half, outcome_likelihoods=view.camera)
+            cands = thinned_candidates(post, view.cost_model, view.remaining_budget, view.position, view.launch,
+                                       keep=committed)
+            values = CoverageValues.from_posterior(post, half, cands, outcome_likelihoods=view.camera)
         self.values_ = (post, values)
         plan = plan_coverage(values, view.grid, view.cost_model, budget=view.remaining_budget, start=view.position,
                              launch=view.launch, slots=view.left_to_observe,
@@ -195,6 +224,12 @@ class Survey(StrategyBase):
 def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tuple[str, ...],
                   samples: int) -> SurveyChoice:
     """The portfolio choice before take-off (cached per model, budget, start and limits)."""
+    return _choose(view, shares, objectives, samples)[0]
+
+
+def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str, ...],
+            samples: int) -> tuple[SurveyChoice, CoverageValues | None]:
+    """:func:`choose_survey`, with the coverage values it computed (None when cached)."""
     model, cm = view.model, view.cost_model
     camera = None if view.camera is None else view.camera.tobytes()
     key = (_model_key(model), cm, round(float(view.remaining_budget), 9), view.position, view.launch,
@@ -202,24 +237,33 @@ def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tupl
            hashlib.sha256(np.packbits(view.observed_mask()).tobytes()).hexdigest())
     if key in _CHOICES:
         _CHOICES.move_to_end(key)
-        return _CHOICES[key]
+        return _CHOICES[key], None
     grid = view.grid
     budget, start, launch, slots = view.remaining_budget, view.position, view.launch, view.left_to_observe
-    fields = _sampled_fields(model, _model_key(model), samples, 0)
-    values: CoverageValues | None = None
-    options: list[tuple[float, str | None, str | None, tuple[int, ...], tuple[int, ...]]] = []
+    large = grid.n_plots > LARGE_FIELD_PLOTS
+    mkey = _model_key(model)
+    if large:  # the mission's prior beliefs are the ranking's starting point: no second BP run
+        prior_posterior(model, mkey, known=view.posterior)
+    fields = None if large else _sampled_fields(model, mkey, samples, 0)
+    designs: list[tuple[float, str | None, tuple[int, ...]]] = []
     for share in sorted(set(shares), reverse=True):
-        design_name: str | None = None
-        committed: tuple[int, ...] = ()
         if share > 0:
             part_slots = slots if share >= 1.0 or cm.budget_per_observation > 0 else max(1, int(slots * share))
             chosen = best_design(model, cm, budget * share, start, launch, part_slots, samples=samples)
-            design_name, committed = chosen.name, tuple(chosen.plots)
-            if share >= 1.0:
-                options.append((1.0, design_name, None, committed, committed))
-                continue
+            designs.append((share, chosen.name, tuple(chosen.plots)))
+        else:
+            designs.append((share, None, ()))
+    values: CoverageValues | None = None
+    options: list[tuple[float, str | None, str | None, tuple[int, ...], tuple[int, ...]]] = []
+    for share, design_name, committed in designs:
+        if share >= 1.0:
+            options.append((1.0, design_name, None, committed, committed))
+            continue
         if values is None:
-            values = CoverageValues.from_posterior(view.posterior, influence_extent(model),
+            keep = np.concatenate([np.asarray(d[2], dtype=np.int64) for d in designs if d[0] < 1.0] + [
+                np.zeros(0, dtype=np.int64)])
+            cands = thinned_candidates(view.posterior, cm, budget, start, launch, keep=keep) if large else None
+            values = CoverageValues.from_posterior(view.posterior, influence_extent(model), cands,
                                                    outcome_likelihoods=view.camera)
         for objective in objectives:
             plan: RoutePlan = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch, slots=slots,
@@ -227,11 +271,14 @@ def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tupl
             # the committed photos are flown in the plan's order; keep those the plan kept
             kept = tuple(p for p in plan.plots if p in set(committed))
             options.append((share, design_name, objective, kept, plan.plots))
-    scored = []
-    for share, design_name, objective, committed, plots in options:
+    for *_, plots in options:
         assert route_budget(grid, cm, start, plots, launch) <= budget + 1e-6
-        expected, _ = design_scores(model, plots, fields, on_nonconvergence="ignore")
-        scored.append((float(expected.mean()), share, design_name, objective, committed, plots))
+    if fields is not None:
+        means = [float(design_scores(model, o[4], fields, on_nonconvergence="ignore")[0].mean()) for o in options]
+    else:  # a large field: the options' photos drawn from the prior (designs.drawn_scores)
+        means = drawn_scores(model, [o[4] for o in options], ranking_draws(grid.n_plots, samples)).mean(
+            axis=1).tolist()
+    scored = [(float(m), *o) for m, o in zip(means, options, strict=True)]
     # best expected quality; ties to the larger design share (the simpler plan)
     scored.sort(key=lambda s: (-round(s[0], 9), -s[1]))
     top = scored[0]
@@ -242,4 +289,30 @@ def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tupl
     _CHOICES[key] = choice
     if len(_CHOICES) > _CHOICE_CACHE_SIZE:
         _CHOICES.popitem(last=False)
-    return choice
+    return choice, values
+
+
+def compile_survey_kernels() -> None:
+    """Run the survey's compiled kernels once on a tiny field, so that numba compiles them (or
+    loads them from its cache) before a mission's clock starts (see
+    :func:`fieldscout.mission.warmup.compile_kernels`)."""
+    from ..costs import energy_cost_model
+    from ..grid import FieldGrid
+    from ..mrf.clamped import drawn_utilities
+    from ..mrf.model import m1
+    from .coverage import REUSE_TOL, objective_values
+    from .designs import _dominated, candidate_designs, fit_to_budget
+
+    grid = FieldGrid(6, 9)
+    cm = energy_cost_model()
+    post = m1(grid).posterior({0: 1})
+    values = CoverageValues.from_posterior(post, (2, 2), reuse_tol=REUSE_TOL)
+    values = values.updated(post, post.observe({30: 2}, local_half=3), (2, 2), reuse_tol=REUSE_TOL)
+    for objective in OBJECTIVES:
+        plan_coverage(values, grid, cm, budget=8000.0, start=53, launch=45, slots=4,
+                      objective=objective)  # type: ignore[arg-type]
+        objective_values(values, [[1, 2], [3]], objective)  # type: ignore[arg-type]
+    drawn_utilities(post, [[5, 7]], np.full((1, grid.n_plots), 0.5))
+    fit_to_budget(candidate_designs(grid)[0], cm, 8000.0, 53, 45, 10, grid)
+    _dominated(np.array([1, 2, 1], dtype=np.int64), np.array([0, 2, 3], dtype=np.int64), grid.n_plots,
+               np.zeros(2, dtype=np.bool_))

@@ -1,0 +1,109 @@
+"""The survey on a large field: windows shared, candidates thinned, designs ranked without sampled
+fields, and a whole mission within its budget (no timing here: see benchmarks/bench_large_field.py)."""
+
+import numpy as np
+import pytest
+
+import fieldscout as fs
+from fieldscout.costs import energy_cost_model, paper_cost_model
+from fieldscout.mission import run_mission
+from fieldscout.mrf.clamped import drawn_utilities, photo_value_windows
+from fieldscout.strategies import designs as D
+from fieldscout.strategies.coverage import (
+    LARGE_FIELD_PLOTS,
+    CoverageValues,
+    plan_coverage,
+    route_budget,
+    thinned_candidates,
+)
+
+
+@pytest.fixture(scope="module")
+def big():
+    grid = fs.FieldGrid(120, 120)
+    return fs.mrf.m1(grid)
+
+
+def test_shared_windows_match_their_own_runs():
+    model = fs.mrf.m2(fs.FieldGrid(40, 45))
+    truth = model.sample(1, seed=4)[0].ravel()
+    post = model.posterior({p: int(truth[p]) for p in (3, 700, 1500)})
+    cand = np.flatnonzero(~post.observed_mask)[::3]
+    own = photo_value_windows(post, cand, (4, 4), bp_margin=0, tol=1e-3)
+    shared = photo_value_windows(post, cand, (4, 4), bp_margin=0, tol=1e-3, reuse_tol=1e-4)
+    np.testing.assert_array_equal(np.isnan(own.expected), np.isnan(shared.expected))
+    assert np.nanmax(np.abs(own.expected - shared.expected)) < 1e-3
+    assert np.nanmax(np.abs(own.now - shared.now)) < 1e-3
+    exact = photo_value_windows(post, cand, (4, 4), bp_margin=0, tol=1e-3, reuse_tol=1e-12)
+    np.testing.assert_allclose(exact.expected, own.expected, atol=1e-9)
+
+
+def test_drawn_utilities_average_the_predictive():
+    model = fs.mrf.m1(fs.FieldGrid(12, 14))
+    prior = model.posterior()
+    plot = 80
+    u = np.random.default_rng(0).random((400, model.grid.n_plots))
+    drawn = drawn_utilities(prior, [[plot]], u, tol=1e-6)[0]
+    assert len(np.unique(np.round(drawn, 6))) > 1
+    each = np.array([model.posterior({plot: x}).utility() for x in range(4)])
+    # each draw is the utility given one class of the plot (rerun from it, to 1e-6)
+    assert np.min(np.abs(drawn[:, None] - each[None, :]), axis=1).max() < 1e-3
+    assert drawn.mean() == pytest.approx(float(prior.marginals[plot] @ each), abs=0.05)
+    # common random numbers: the same uniforms, the same draws; an empty set is the prior
+    again = drawn_utilities(prior, [[plot], []], u[:3], tol=1e-6)
+    np.testing.assert_array_equal(again[0], drawn[:3])
+    np.testing.assert_allclose(again[1], prior.utility(), rtol=1e-9)
+
+
+def test_thinned_candidates(big):
+    small = fs.mrf.m1(fs.FieldGrid(17, 25))
+    assert thinned_candidates(small.posterior(), energy_cost_model(), 60_000.0, 0, 0) is None
+    post = big.posterior()
+    cm = energy_cost_model()
+    launch = (big.grid.rows - 1) * big.grid.cols
+    keep = [5, 6, 7]
+    cand = thinned_candidates(post, cm, 30_000.0, launch, launch, keep=keep, target=500)
+    assert big.grid.n_plots > LARGE_FIELD_PLOTS and cand is not None
+    assert set(keep) <= set(cand.tolist()) and np.all(np.diff(cand) > 0)
+    reach = cm.budget_per_observation + 2 * cm.budget_per_m * big.grid.distance_m(launch, cand, cm.metric)
+    lattice = np.setdiff1d(cand, keep)
+    assert np.all(reach[np.isin(cand, lattice)] <= 30_000.0 + 1e-9)
+    assert 100 < lattice.size <= 700
+
+
+def test_large_field_plans_fit(big):
+    post = big.posterior()
+    grid = big.grid
+    launch = (grid.rows - 1) * grid.cols
+    for cm, budget in ((energy_cost_model(), 25_000.0), (paper_cost_model(), 300.0)):
+        cand = thinned_candidates(post, cm, budget, launch, launch)
+        values = CoverageValues.from_posterior(post, (4, 4), cand)
+        for objective in ("coverage", "sectors"):
+            plan = plan_coverage(values, grid, cm, budget=budget, start=launch, launch=launch, slots=400,
+                                 objective=objective)
+            assert len(plan.plots) > 5 and len(set(plan.plots)) == len(plan.plots)
+            assert plan.budget_used == pytest.approx(route_budget(grid, cm, launch, plan.plots, launch))
+            assert plan.budget_used <= budget + 1e-6
+
+
+def test_best_design_on_a_large_field(big):
+    launch = (big.grid.rows - 1) * big.grid.cols
+    chosen = D.best_design(big, energy_cost_model(), 20_000.0, launch, launch, 7200)
+    assert chosen.photos > 0 and chosen.budget_used <= 20_000.0 + 1e-6
+    assert 0 < chosen.expected_ces < 1 and np.isnan(chosen.realised_ces)
+
+
+@pytest.mark.parametrize("cost_model, budget", [("energy", 25_000.0), ("paper", 400.0)])
+def test_survey_mission_on_a_large_field(big, cost_model, budget):
+    truth = big.sample(1, seed=3, sweeps=30)[0]
+    res = run_mission(truth, big, "survey", cost_model, budget, seed=1)
+    cm = fs.costs.get_cost_model(cost_model)
+    grid = big.grid
+    assert res.summary["observations"] > 5
+    assert cm.budget_use(res.summary["distance_m"], res.summary["observations"]) <= budget + 1e-6
+    for row in res.trace:
+        back = cm.budget_per_m * grid.distance_m(row["plot"], res.launch, cm.metric) if cm.return_to_launch else 0.0
+        assert row["budget_left"] >= back - 1e-6
+    assert len(set(res.path)) == len(res.path)
+    decided = res.summary["decided"]
+    assert 0 < decided["expected_ces"] < 1 and 0.0 <= decided["design_share"] <= 1.0
