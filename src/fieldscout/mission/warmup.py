@@ -11,10 +11,15 @@ from __future__ import annotations
 import logging
 import time
 
+import numpy as np
+
+from ..costs import get_cost_model
 from ..grid import FieldGrid
+from ..mrf.fitting import fit_parameters
 from ..mrf.model import m1
 from ..planning import NavigationTask, plan
 from ..quality import expected_gain
+from ..strategies import MissionView, Survey
 
 __all__ = ["compile_kernels"]
 
@@ -40,6 +45,21 @@ def compile_kernels() -> float:
             plan(NavigationTask(grid, 0, goals, coverage=coverage, metric=metric, return_to=0))
     big = FieldGrid(10, 10)  # beyond the small-instance ordering engine
     plan(NavigationTask(big, 0, list(range(1, 100)), coverage="self"))
+    model = m1(grid)
+    photos = {0: 1, 7: 2, 20: 2, 33: 0, 40: 3, 47: 1, 52: 2, 26: 1}
+    fit_parameters(model, photos, max_steps=1)  # the learner's kernels
+    for cost_name, budget in (("paper", 60.0), ("energy", 3000.0)):  # the survey's, under both cost models
+        for learning in (False, True):
+            view = MissionView(grid, model, model.posterior({}), 0, 0, budget, get_cost_model(cost_name), 20,
+                               np.random.default_rng(0), learning=learning)
+            survey = Survey(samples=2)
+            survey.start(view)
+            first = survey.next_plots(view)
+            seen = {p: 1 for p in first[:2]}
+            view = MissionView(grid, model, model.posterior(seen), first[1] if len(first) > 1 else 0, 0,
+                               budget / 2, get_cost_model(cost_name), 20, np.random.default_rng(0),
+                               tuple(seen), learning=learning)
+            survey.next_plots(view)
     _done = True
     seconds = time.perf_counter() - t0
     log.info("numeric kernels ready in %.2f s", seconds)

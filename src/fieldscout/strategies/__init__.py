@@ -46,7 +46,7 @@ STRATEGIES: dict[str, type[Strategy]] = {
 
 
 #: What ``fieldscout mission`` flies when no strategy is named.
-DEFAULT_STRATEGY = "replanning"
+DEFAULT_STRATEGY = "survey"
 
 
 def make_strategy(name: str | Strategy, **options: Any) -> Strategy:

@@ -1,0 +1,53 @@
+"""compile_kernels compiles every numeric kernel a mission uses, so no decision pays for a compile.
+
+Checked exactly, not by timing: in a fresh interpreter, the numba signatures that exist after
+``compile_kernels()`` are all there are once missions of every strategy, both cost models, a
+learned prior, a noisy camera and K = 3 have flown.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+SCRIPT = r"""
+import json, sys
+import numpy as np
+from numba.core.registry import CPUDispatcher
+import fieldscout as fs
+from fieldscout.mission import Mission, NoisySensor
+from fieldscout.mission.warmup import compile_kernels
+from fieldscout.strategies import STRATEGIES
+
+def signatures():
+    out = {}
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("fieldscout"):
+            for attr, f in vars(mod).items():
+                if isinstance(f, CPUDispatcher):
+                    out[f"{name}.{attr}"] = sorted(map(str, f.signatures))
+    return out
+
+compile_kernels()
+before = signatures()
+for k in (4, 3):
+    model = fs.mrf.m1(fs.FieldGrid(7, 9), n_classes=k)
+    truth = model.sample(1, seed=1)[0]
+    for strategy in STRATEGIES:
+        for cost_model, budget in (("paper", 150.0), ("energy", 6000.0)):
+            for learn in (False, True):
+                Mission(strategy, {}, cost_model, budget, seed=2, learn=learn).fly(model, truth)
+    noisy = NoisySensor.symmetric(truth, k, 0.1, seed=3)
+    Mission("survey", {}, "energy", 6000.0, seed=2, learn=True).fly(model, truth, sensor=noisy)
+after = signatures()
+new = {f: sorted(set(s) - set(before.get(f, []))) for f, s in after.items()}
+print(json.dumps({f: s for f, s in new.items() if s}))
+"""
+
+
+def test_no_kernel_is_compiled_after_the_warm_up():
+    out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    new = json.loads(out.stdout.strip().splitlines()[-1])
+    assert new == {}, f"compiled during missions, not by compile_kernels: {new}"
