@@ -251,6 +251,25 @@ class _Progress:
             print(file=sys.stderr)
 
 
+def _launch_plot(text: str | None, model: Any) -> int | None:
+    """``--launch ROW,COL`` (row 0 at the top, as in the arrays) as a plot index, checked."""
+    if text is None:
+        return None
+    parts = text.split(",")
+    try:
+        row, col = (int(x) for x in parts)
+    except ValueError:
+        raise InputError(f"--launch takes ROW,COL (two integers), got {text!r}") from None
+    rows, cols = model.grid.shape
+    if not (0 <= row < rows and 0 <= col < cols):
+        raise InputError(f"--launch {row},{col} is off the {rows} x {cols} grid (rows 0..{rows - 1}, "
+                         f"columns 0..{cols - 1})")
+    plot = row * cols + col
+    if not model.mask[plot]:
+        raise InputError(f"--launch {row},{col} lies outside the field (a plot the boundary or mask leaves out)")
+    return plot
+
+
 #: The mission flags a journal header records, so that ``--resume`` rebuilds the same mission.
 _MISSION_FLAGS = ("model", "rows", "cols", "classes", "plot_size", "strategy", "cost_model", "budget", "seed",
                   "sampling_limit", "n_goals", "threshold_per_goal", "planner", "noise", "truth_source", "field",
@@ -342,7 +361,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         mission = Mission.from_config(contents.header["mission"])
     else:
         mission = Mission(args.strategy, _strategy_options(args), args.cost_model, args.budget, args.seed,
-                          sampling_limit=args.sampling_limit, learn=bool(args.learn))
+                          launch=_launch_plot(args.launch, model), sampling_limit=args.sampling_limit,
+                          learn=bool(args.learn))
     sensor = None
     if args.noise:
         sensor = NoisySensor.symmetric(truth, model.n_classes, args.noise, seed=args.seed)
@@ -824,6 +844,9 @@ def make_parser() -> argparse.ArgumentParser:
                    help="flight budget in the cost model's unit (default 4500 m / 60000 J)")
     m.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     m.add_argument("--sampling-limit", type=_fraction, default=0.5, help="stop at this fraction observed (0.5)")
+    m.add_argument("--launch", metavar="ROW,COL", default=None,
+                   help="launch plot, row 0 at the top as in the arrays (default: the bottom-left corner, or the "
+                   "nearest plot inside the field)")
     m.add_argument("--n-goals", type=_positive_int, default=None, help="replanning: goals per plan (5%% of plots)")
     m.add_argument("--threshold-per-goal", type=_nonneg_float, default=0.6,
                    help="replanning: replan when the deviation exceeds this times the goals (0.6)")

@@ -162,3 +162,14 @@ def test_resume_of_a_field_mission_works_from_another_folder(tmp_path):
     shutil.move(str(d), str(tmp_path / "moved"))
     resumed = cli("--resume", str(tmp_path / "moved"), cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
+
+
+def test_launch_flag(tmp_path):
+    out = cli("--strategy", "lattice", "--launch", "0,24", "--out", "top-right", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    s = json.loads((tmp_path / "top-right" / "summary.json").read_text())
+    assert s["launch"] == 24
+    for bad, says in ((["--launch", "17,0"], "off the 17 x 25 grid"), (["--launch", "x"], "two integers")):
+        out = cli("--strategy", "lattice", *bad, "--out", "bad", cwd=tmp_path)
+        assert out.returncode == 2 and says in out.stderr and "Traceback" not in out.stderr, out.stderr
+        assert not (tmp_path / "bad").exists()
