@@ -46,9 +46,15 @@ def _kill_midway(args, d, cwd, min_lines):
     assert not (d / "summary.json").exists(), "the mission finished before it could be killed"
 
 
-@pytest.mark.parametrize("strategy", ["replanning", "greedy-constrained"])
-def test_resume_after_kill_gives_the_uninterrupted_map(tmp_path, strategy):
-    args = ["--strategy", strategy, "--seed", "3", "--model", "m2"]
+@pytest.mark.parametrize("args", [
+    ["--strategy", "replanning", "--model", "m2"],
+    ["--strategy", "greedy-constrained", "--model", "m2"],
+    ["--strategy", "random"],  # > 60 stops: the deterministic ordering engine
+    ["--strategy", "replanning", "--rows", "50", "--cols", "50", "--budget", "1200"],
+    ["--strategy", "survey", "--learn", "--cost-model", "energy", "--budget", "30000"],  # priors relearned
+], ids=["replanning", "greedy-constrained", "random", "replanning-50x50", "survey-learning"])
+def test_resume_after_kill_gives_the_uninterrupted_map(tmp_path, args):
+    args = [*args, "--seed", "3"]
     full = cli(*args, "--out", "full", cwd=tmp_path)
     assert full.returncode == 0, full.stderr
     d = tmp_path / "crashed"
@@ -62,7 +68,7 @@ def test_resume_after_kill_gives_the_uninterrupted_map(tmp_path, strategy):
     assert resumed.returncode == 0, resumed.stderr
     a = json.loads((tmp_path / "full" / "summary.json").read_text())
     b = json.loads((d / "summary.json").read_text())
-    for key in ("observations", "distance_m", "replans", "ces", "eps_per_plot", "energy_j"):
+    for key in ("observations", "distance_m", "replans", "ces", "eps_per_plot", "energy_j", "prior"):
         assert a[key] == b[key], key
 
     def plots(p):
