@@ -161,11 +161,18 @@ def nearest_neighbour_map(grid: FieldGrid, observed: Mapping[int, int],
     n = grid.n_plots
     best = np.empty((rows, cols), dtype=np.int64)
     step = max(1, _BLOCK // max(1, cols * cc.size))
+    if not grid.is_square:  # squared metres: a plot's length along the rows, its width across them
+        g2m, dc2m = g2 * grid.plot_width_m ** 2, dc2 * grid.plot_length_m ** 2
     for r0 in range(0, rows, step):  # blocks of rows: memory stays bounded on any field
         r1 = min(rows, r0 + step)
-        # key = squared distance * N + photo index: its minimum is the nearest, lowest index on ties
-        key = (dc2[None, :, :] + g2[r0:r1, None, :]) * n + src[r0:r1, None, :]
-        best[r0:r1] = key.min(axis=2) % n
+        if grid.is_square:
+            # key = squared distance * N + photo index: its minimum is the nearest, lowest index on ties
+            key = (dc2[None, :, :] + g2[r0:r1, None, :]) * n + src[r0:r1, None, :]
+            best[r0:r1] = key.min(axis=2) % n
+        else:
+            d2 = dc2m[None, :, :] + g2m[r0:r1, None, :]
+            near = d2 == d2.min(axis=2, keepdims=True)
+            best[r0:r1] = np.where(near, src[r0:r1, None, :], n).min(axis=2)
     out = seen.ravel()[best.ravel()]
     return np.where(inside, out, OUTSIDE).reshape(grid.shape)
 
@@ -231,7 +238,10 @@ def baseline_curves(grid: FieldGrid, path: Sequence[int], seen: Sequence[int], t
         raise InputError("the mask leaves no plot to score")
     shares = np.bincount(t[inside], minlength=n_classes)[:n_classes] / n_in
     r, c = np.divmod(np.arange(grid.n_plots), grid.cols)
-    best_d2 = np.full(grid.n_plots, np.iinfo(np.int64).max, dtype=np.int64)
+    square = grid.is_square
+    w2, l2 = grid.plot_width_m ** 2, grid.plot_length_m ** 2
+    best_d2 = (np.full(grid.n_plots, np.iinfo(np.int64).max, dtype=np.int64) if square
+               else np.full(grid.n_plots, np.inf))
     best_src = np.full(grid.n_plots, grid.n_plots, dtype=np.int64)
     best_cls = np.full(grid.n_plots, -1, dtype=np.int64)
     counts = np.zeros(n_classes, dtype=np.int64)
@@ -242,7 +252,8 @@ def baseline_curves(grid: FieldGrid, path: Sequence[int], seen: Sequence[int], t
         counts[k] += 1
         commonest.append(round(float(shares[int(np.argmax(counts))]), 6))
         pr, pc = divmod(p, grid.cols)
-        d2 = (r - pr) ** 2 + (c - pc) ** 2
+        # squared plot offsets on square plots, squared metres (as nearest_neighbour_map) otherwise
+        d2 = (r - pr) ** 2 + (c - pc) ** 2 if square else (c - pc) ** 2 * l2 + (r - pr) ** 2 * w2
         nearer = (d2 < best_d2) | ((d2 == best_d2) & (p < best_src))
         best_d2[nearer] = d2[nearer]
         best_src[nearer] = p

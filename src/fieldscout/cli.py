@@ -75,7 +75,40 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cols", type=_positive_int, default=25, help="plot columns (default 25)")
     p.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=None,
                    help="abundance classes K (default: the K stored with --truth, else 4)")
-    p.add_argument("--plot-size", type=_positive_float, default=3.0, help="plot side in metres (default 3)")
+    p.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=None,
+                   metavar="METRES",
+                   help="plot side in metres; with --plot-length, the plot's width across the rows (y, from one row "
+                   "to the next) (default 3, or the width stored with --truth)")
+    p.add_argument("--plot-length", type=_positive_float, default=None, metavar="METRES",
+                   help="rectangular plots: the plot's length along the rows (x, from one column to the next), e.g. "
+                   "--plot-width 1.8 --plot-length 15 for 15 m x 1.8 m drill plots (default: --plot-size, square "
+                   "plots; or the length stored with --truth)")
+
+
+#: A plot's side when neither the command line nor the truth file gives one (the paper's 3 m).
+DEFAULT_PLOT_SIZE = 3.0
+
+
+def _plot_sizes(args: argparse.Namespace) -> tuple[float, float | None]:
+    """``(width, length)`` of the plots from ``--plot-size``/``--plot-length``; length ``None``: square."""
+    width = DEFAULT_PLOT_SIZE if args.plot_size is None else float(args.plot_size)
+    length = getattr(args, "plot_length", None)
+    return width, None if length is None or float(length) == width else float(length)
+
+
+def _use_stored_plot_sizes(args: argparse.Namespace, source: str, width: float | None, length: float | None) -> None:
+    """A truth file's stored plot width and length become the mission's; a flag contradicting one is refused."""
+    import math
+
+    for stored, key, flag, what in ((width, "plot_size", "--plot-size/--plot-width", "width"),
+                                    (length, "plot_length", "--plot-length", "length")):
+        if stored is None:
+            continue
+        given = getattr(args, key, None)
+        if given is not None and not math.isclose(float(given), stored, rel_tol=1e-9):
+            raise InputError(f"{flag} {given:g} contradicts the plot {what} of {stored:g} m stored with {source}; "
+                             "leave the flag out to fly the stored size")
+        setattr(args, key, float(stored))
 
 
 def _add_prior_args(p: argparse.ArgumentParser) -> None:
@@ -132,7 +165,7 @@ def build_model(args: argparse.Namespace, shape: tuple[int, int] | None = None, 
         if rows * cols > MAX_PLOTS:
             raise InputError(f"a {rows} x {cols} field has {rows * cols:,} plots; fieldscout plans over at most "
                              f"{MAX_PLOTS:,}")
-        grid = FieldGrid(rows, cols, args.plot_size)
+        grid = FieldGrid(rows, cols, *_plot_sizes(args))
         inside = None if mask is None else np.asarray(mask, dtype=bool).ravel()
     prior_map = getattr(args, "prior", None)
     if prior_map:
@@ -154,16 +187,19 @@ def _load_geofield(args: argparse.Namespace):
         return None
     from .geo import load_field
 
-    return load_field(args.field, args.plot_size, args.bearing, layer=getattr(args, "layer", None),
-                      crs=getattr(args, "crs", None))
+    width, length = _plot_sizes(args)
+    return load_field(args.field, width, args.bearing, layer=getattr(args, "layer", None),
+                      crs=getattr(args, "crs", None), plot_length_m=length)
 
 
 def _load_truth(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray | None]:
     """``--truth``'s field number ``--index``: its classes (plots not surveyed as class 0) and its
-    mask (``None`` when every plot was surveyed); the stored K becomes ``args.classes``."""
+    mask (``None`` when every plot was surveyed); the stored K becomes ``args.classes``, and the
+    stored plot width and length ``args.plot_size`` and ``args.plot_length``."""
     from .fields import load_truth
 
     truth = load_truth(args.truth, args.classes)
+    _use_stored_plot_sizes(args, str(args.truth), truth.plot_width_m, truth.plot_length_m)
     if not 0 <= args.index < truth.classes.shape[0]:
         raise InputError(f"--index {args.index} is outside 0..{truth.classes.shape[0] - 1} for {args.truth}")
     args.classes = truth.n_classes
@@ -217,7 +253,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
         raise InputError(f"--index {args.index} is outside 0..{len(fields) - 1} for {args.fields}")
     field = fields[args.index]
     k = args.classes
-    grid = FieldGrid(*field.shape, args.plot_size)
+    grid = FieldGrid(*field.shape, args.plot_size, args.plot_length)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_class_map(field, grid, k, out, title=f"{Path(args.fields).name} [{args.index}]")
@@ -254,7 +290,9 @@ class _Progress:
 #: The mission flags a journal header records, so that ``--resume`` rebuilds the same mission.
 _MISSION_FLAGS = ("model", "rows", "cols", "classes", "plot_size", "strategy", "cost_model", "budget", "seed",
                   "sampling_limit", "n_goals", "threshold_per_goal", "planner", "noise", "truth_source", "field",
-                  "bearing", "learn", "prior", "beta", "beta_t", "beta_o", "truth_mask")
+                  "bearing", "learn", "prior", "beta", "beta_t", "beta_o", "truth_mask", "plot_length")
+#: Flags that journals written before them lack: resumed as ``None`` (``plot_length``: square plots).
+_LATER_FLAGS = ("plot_length",)
 
 
 def _mission_flags(args: argparse.Namespace) -> dict[str, Any]:
@@ -272,10 +310,10 @@ def _resume_flags(out: Path, args: argparse.Namespace):
 
     contents = read_journal(out / "journal.jsonl")
     flags = contents.header.get("cli")
-    if not isinstance(flags, dict) or not set(_MISSION_FLAGS) <= set(flags):
+    if not isinstance(flags, dict) or not set(_MISSION_FLAGS) - set(_LATER_FLAGS) <= set(flags):
         raise InputError(f"{out / 'journal.jsonl'}: the header does not hold the command line's settings")
     for key in _MISSION_FLAGS:
-        setattr(args, key, flags[key])
+        setattr(args, key, flags.get(key))
     return contents
 
 
@@ -318,12 +356,14 @@ def _cmd_mission(args: argparse.Namespace) -> int:
                              "or pass --force to start over")
         if args.field:
             args.field = str(Path(args.field).resolve())  # the journal must work from any folder
+        truth_mask = None
+        if args.truth is not None:  # first: a plot size stored with the truth lays the field's grid
+            truth, truth_mask = _load_truth(args)
+        args.plot_size, args.plot_length = _plot_sizes(args)  # the journal records the sizes flown
         geofield = _load_geofield(args)
         if geofield is not None:
             args.rows, args.cols = geofield.grid.shape
-        truth_mask = None
         if args.truth is not None:
-            truth, truth_mask = _load_truth(args)
             if geofield is not None and truth.shape != geofield.grid.shape:
                 raise InputError(f"--truth fields are {truth.shape} but the field's grid is {geofield.grid.shape}")
             args.rows, args.cols = truth.shape
@@ -397,7 +437,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
     from ._io import FolderLock
     from .costs import get_cost_model
-    from .geo import load_field, write_geojson, write_map_rasters, write_qgc_plan, write_wpl
+    from .geo import write_geojson, write_map_rasters, write_qgc_plan, write_wpl
     from .mission import Mission, NoisySensor, Sensor, TruthSensor
     from .mission.mavlink_vehicle import MavlinkVehicle
     from .mission.outputs import write_mission_outputs
@@ -461,7 +501,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         path, _, index = camera.partition("#")
         args.camera = f"sim:{Path(path).resolve()}" + (f"#{index}" if index else "")
         camera = args.camera[4:].partition("#")[0]
-    geofield = load_field(args.field, args.plot_size, args.bearing, layer=args.layer, crs=args.crs)
+    args.plot_size, args.plot_length = _plot_sizes(args)  # the journal records the sizes flown
+    geofield = _load_geofield(args)
     args.rows, args.cols = geofield.grid.shape
     args.truth_source = f"camera {args.camera}"
     if args.learn is None:  # a real field: its class frequencies and coupling are unknown
@@ -620,6 +661,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
     from ._io import FolderLock
     from .experiments import parse_launches, run_campaign, write_report
+    from .experiments.campaign import campaign_fields, field_plot_sizes
     from .fields import builtin, load_truth
     from .mission import get_cost_model
     from .strategies import format_strategy_spec, parse_strategy_spec, split_strategy_specs
@@ -679,27 +721,28 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             raise InputError(f"a {args.rows} x {args.cols} field has {args.rows * args.cols:,} plots; fieldscout "
                              f"plans over at most {MAX_PLOTS:,}")
         for i, m in enumerate(models):
-            model = MODELS[m](FieldGrid(args.rows, args.cols, args.plot_size), n_classes=classes)
+            model = MODELS[m](FieldGrid(args.rows, args.cols, *_plot_sizes(args)), n_classes=classes)
             fields[m] = model.sample(args.count, seed=args.seed + 7919 * i).astype(np.int64)
         priors = None
     out = Path(args.out)
     budget = None if budgets is not None else (cm.default_budget if args.budget is None else args.budget)
     classes = 4 if args.classes is None else args.classes
+    field_plot_sizes(campaign_fields(fields, classes), args.plot_size, args.plot_length)  # before the folder
     with FolderLock(out, "campaign folder"):
         progress = _CampaignProgress(out / "results.sqlite")
         t0 = time.perf_counter()
         try:
             store = run_campaign(fields, strategies, out, models=priors, cost_model=cm.name, budget=budget,
                                  budgets=budgets, launches=launches, seed=args.seed, plot_size=args.plot_size,
-                                 n_classes=classes, sampling_limit=args.sampling_limit, noise=args.noise,
-                                 learn=args.learn, workers=args.workers, scheduler=args.scheduler,
+                                 plot_length=args.plot_length, n_classes=classes, sampling_limit=args.sampling_limit,
+                                 noise=args.noise, learn=args.learn, workers=args.workers, scheduler=args.scheduler,
                                  progress=progress, lock=False)
         finally:
             progress.close()
         records = store.records()
         store.close()
         written = write_report(records, out, strategies=strategies, budget=budget, budgets=budgets,
-                               cost_model=cm.name, fields=fields, plot_size=args.plot_size, n_classes=classes,
+                               cost_model=cm.name, fields=fields, plot_size=_plot_sizes(args)[0], n_classes=classes,
                                noise=args.noise, launches=launches, per_field=bool(args.truth))
     n = sum(1 for r in records if r["strategy"] in set(strategies))
     print(f"{n} missions in {time.perf_counter() - t0:.0f} s; wrote {', '.join(p.name for p in written)} to {out}")
@@ -804,7 +847,10 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--index", type=_nonneg_int, default=0, help="which field (default 0)")
     s.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=4,
                    help="abundance classes K (default 4)")
-    s.add_argument("--plot-size", type=_positive_float, default=3.0, help="plot side in metres (default 3)")
+    s.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=3.0,
+                   help="plot side in metres; with --plot-length, the width across the rows (default 3)")
+    s.add_argument("--plot-length", type=_positive_float, default=None,
+                   help="plot length along the rows, metres (default: --plot-size, square plots)")
     s.add_argument("--out", default="field.png", help="output PNG (default field.png)")
     s.set_defaults(func=_cmd_show)
 

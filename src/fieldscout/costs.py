@@ -68,7 +68,8 @@ class CostModel:
     metric : {"manhattan", "euclidean"}
         How the UAV moves between plots.
     planning_cost_per_m : float or None
-        Planner's cost per metre; ``None`` = one unit per plot side (a grid move).
+        Planner's cost per metre; ``None`` = one unit per plot side (a grid move; on rectangular
+        plots, per the shorter side: a move along the longer one costs length / width units).
     planning_observe_cost : float
         Planner's cost of one observation, same units.
     budget_per_m, budget_per_observation : float
@@ -104,7 +105,7 @@ class CostModel:
             object.__setattr__(self, name, float(v))
 
     def planning_cost_per_m_for(self, grid: FieldGrid) -> float:
-        return 1.0 / grid.plot_size_m if self.planning_cost_per_m is None else self.planning_cost_per_m
+        return 1.0 / grid.shortest_side_m if self.planning_cost_per_m is None else self.planning_cost_per_m
 
     def budget_use(self, metres: float, observations: int) -> float:
         return self.budget_per_m * metres + self.budget_per_observation * observations

@@ -1,9 +1,20 @@
-"""The field as a regular grid of square plots.
+"""The field as a regular grid of plots, square or rectangular.
 
 A plot is identified everywhere inside fieldscout by its row-major flat index
 ``i = row * cols + col``; ``(row, col)`` pairs appear only at the edges (files, figures, messages).
 Rows run along the tillage direction: two plots side by side in one row are "along rows"
 neighbours, two plots one above the other are "across rows" neighbours.
+
+Axes and plot sizes (the convention of :mod:`fieldscout.fields` and :mod:`fieldscout.geo`):
+x runs along the rows (increasing column, the tillage direction), y across them (increasing row).
+A plot's **length** is its extent along the rows, x: the spacing from one column to the next;
+its **width** is its extent across the rows, y: the spacing from one row to the next. A field
+trial's 15 m x 1.8 m drill plots laid side by side across the rows are
+``FieldGrid(rows, cols, 1.8, plot_length_m=15.0)``: width 1.8 m, length 15 m. Square plots
+(``plot_length_m=None``, the default) have both equal to ``plot_size_m``.
+
+Everything metric (centres, distances, the disk of a radius in metres) uses the size along
+each axis; the plot graph (neighbours, edges, windows in plots) does not depend on them.
 """
 
 from __future__ import annotations
@@ -21,27 +32,42 @@ __all__ = ["FieldGrid", "Metric"]
 Metric = Literal["manhattan", "euclidean"]
 
 
+def _size(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating) \
+            or not np.isfinite(value) or value <= 0:
+        raise InputError(f"FieldGrid {name} must be a positive number, got {value!r}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class FieldGrid:
-    """A field of ``rows x cols`` square plots of side ``plot_size_m`` metres.
+    """A field of ``rows x cols`` plots, square (side ``plot_size_m``) or rectangular.
 
     Parameters
     ----------
     rows, cols : int
         Number of plot rows and columns, both >= 1.
     plot_size_m : float
-        Side of one square plot in metres (the paper's 9 m^2 plots: 3.0).
+        Side of one square plot in metres (the paper's 9 m^2 plots: 3.0); with ``plot_length_m``,
+        the plot's width: its extent across the rows (y, from one row to the next).
+    plot_length_m : float, optional
+        The plot's extent along the rows (x, from one column to the next); default
+        ``plot_size_m`` (square plots). After construction it is always a number.
 
     Examples
     --------
     >>> g = FieldGrid(2, 3)
     >>> g.n_plots, g.index(1, 2), g.rowcol(5)
     (6, 5, (1, 2))
+    >>> trial = FieldGrid(67, 10, 1.8, plot_length_m=15.0)   # 15 m x 1.8 m drill plots
+    >>> trial.plot_width_m, trial.plot_length_m, trial.centres_m([11]).tolist()
+    (1.8, 15.0, [[22.5, 2.7]])
     """
 
     rows: int
     cols: int
     plot_size_m: float = 3.0
+    plot_length_m: float = None  # type: ignore[assignment]  # None: square, set to plot_size_m
 
     def __post_init__(self) -> None:
         for name in ("rows", "cols"):
@@ -49,10 +75,35 @@ class FieldGrid:
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise InputError(f"FieldGrid {name} must be a positive integer, got {value!r}")
             object.__setattr__(self, name, int(value))
-        size = self.plot_size_m
-        if isinstance(size, bool) or not np.isfinite(size) or size <= 0:
-            raise InputError(f"FieldGrid plot_size_m must be a positive number, got {size!r}")
-        object.__setattr__(self, "plot_size_m", float(size))
+        size = _size(self.plot_size_m, "plot_size_m")
+        object.__setattr__(self, "plot_size_m", size)
+        length = size if self.plot_length_m is None else _size(self.plot_length_m, "plot_length_m")
+        object.__setattr__(self, "plot_length_m", length)
+
+    def __repr__(self) -> str:
+        extra = "" if self.is_square else f", plot_length_m={self.plot_length_m!r}"
+        return f"FieldGrid(rows={self.rows!r}, cols={self.cols!r}, plot_size_m={self.plot_size_m!r}{extra})"
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def plot_width_m(self) -> float:
+        """A plot's extent across the rows (y, from one row to the next): ``plot_size_m``."""
+        return self.plot_size_m
+
+    @property
+    def is_square(self) -> bool:
+        """Whether the plots are square (width == length)."""
+        return self.plot_length_m == self.plot_size_m
+
+    @property
+    def spacing_m(self) -> tuple[float, float]:
+        """``(x, y)`` spacing of the plot centres: ``(plot_length_m, plot_width_m)``."""
+        return (self.plot_length_m, self.plot_size_m)
+
+    @property
+    def shortest_side_m(self) -> float:
+        """The shorter of a plot's sides (its side when square)."""
+        return min(self.plot_size_m, self.plot_length_m)
 
     # ----------------------------------------------------------------- identity
     @property
@@ -140,10 +191,18 @@ class FieldGrid:
 
     # ---------------------------------------------------------------- geometry
     def centres_m(self, plots: ArrayLike | None = None) -> NDArray[np.float64]:
-        """Plot centres ``(x, y)`` in metres, x along columns, y along rows; shape ``(n, 2)``."""
+        """Plot centres ``(x, y)`` in metres, x along the rows (increasing column, ``plot_length_m``
+        apart), y across them (increasing row, ``plot_width_m`` apart); shape ``(n, 2)``."""
         p = np.arange(self.n_plots) if plots is None else self.check_plots(np.atleast_1d(plots))
         r, c = np.divmod(p, self.cols)
-        return np.stack([(c + 0.5) * self.plot_size_m, (r + 0.5) * self.plot_size_m], axis=1)
+        return np.stack([(c + 0.5) * self.plot_length_m, (r + 0.5) * self.plot_size_m], axis=1)
+
+    def steps(self, a: ArrayLike, b: ArrayLike) -> NDArray[np.int64]:
+        """Adjacent-plot moves between ``a`` and ``b`` (the Manhattan distance in plots, whatever
+        their size; broadcasting): 1 for 4-neighbours."""
+        ra, ca = np.divmod(self.check_plots(a), self.cols)
+        rb, cb = np.divmod(self.check_plots(b), self.cols)
+        return np.abs(ra - rb) + np.abs(ca - cb)
 
     def distance_m(self, a: ArrayLike, b: ArrayLike, metric: Metric = "manhattan") -> NDArray:
         """Distance in metres between plot centres (broadcasting ``a`` against ``b``)."""
@@ -153,13 +212,12 @@ class FieldGrid:
         rb, cb = np.divmod(pb, self.cols)
         dr = np.abs(ra - rb).astype(float)
         dc = np.abs(ca - cb).astype(float)
-        if metric == "manhattan":
-            d = dr + dc
-        elif metric == "euclidean":
-            d = np.hypot(dr, dc)
-        else:
+        if metric not in ("manhattan", "euclidean"):
             raise InputError(f"unknown metric {metric!r}; expected 'manhattan' or 'euclidean'")
-        return d * self.plot_size_m
+        if self.is_square:  # kept as it always was: the same floating-point results
+            return (dr + dc if metric == "manhattan" else np.hypot(dr, dc)) * self.plot_size_m
+        dy, dx = dr * self.plot_size_m, dc * self.plot_length_m
+        return dx + dy if metric == "manhattan" else np.hypot(dx, dy)
 
     def distance_matrix_m(self, plots: ArrayLike, metric: Metric = "manhattan") -> NDArray:
         """Pairwise distances in metres among ``plots``, shape ``(n, n)``."""
@@ -174,12 +232,18 @@ class FieldGrid:
         return np.flatnonzero(d <= radius_m + 1e-9)
 
     def disk_offsets(self, radius_m: float) -> NDArray[np.int64]:
-        """``(dr, dc)`` offsets of the plots within ``radius_m`` of a plot, shape ``(m, 2)``."""
+        """``(dr, dc)`` offsets of the plots whose centre lies within ``radius_m`` (Euclidean, in
+        metres) of a plot's, shape ``(m, 2)``: a disk of plots when they are square, an ellipse
+        of plots (longer across the rows when the plots are long) otherwise."""
         if not np.isfinite(radius_m) or radius_m < 0:
             raise InputError(f"radius_m must be a non-negative number, got {radius_m!r}")
-        h = int(np.floor(radius_m / self.plot_size_m + 1e-9))
-        dr, dc = np.mgrid[-h : h + 1, -h : h + 1]
-        keep = np.hypot(dr, dc) * self.plot_size_m <= radius_m + 1e-9
+        h_r = int(np.floor(radius_m / self.plot_size_m + 1e-9))
+        h_c = int(np.floor(radius_m / self.plot_length_m + 1e-9))
+        dr, dc = np.mgrid[-h_r : h_r + 1, -h_c : h_c + 1]
+        if self.is_square:
+            keep = np.hypot(dr, dc) * self.plot_size_m <= radius_m + 1e-9
+        else:
+            keep = np.hypot(dr * self.plot_size_m, dc * self.plot_length_m) <= radius_m + 1e-9
         return np.stack([dr[keep], dc[keep]], axis=1).astype(np.int64)
 
     def window(self, plot: int, half: int) -> tuple[int, int, int, int]:

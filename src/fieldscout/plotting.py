@@ -43,7 +43,7 @@ def _class_cmap(k: int) -> tuple[ListedColormap, BoundaryNorm]:
 
 
 def _extent(grid: FieldGrid) -> list[float]:
-    return [0, grid.cols * grid.plot_size_m, grid.rows * grid.plot_size_m, 0]
+    return [0, grid.cols * grid.plot_length_m, grid.rows * grid.plot_width_m, 0]  # true aspect on any plots
 
 
 def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int, mask: ArrayLike | None = None):

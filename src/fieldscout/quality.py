@@ -143,10 +143,13 @@ def _for_object(obj: object, name: Any, compute: Any) -> Any:
 
 def gain_window_half(posterior: Posterior, radius_m: float) -> tuple[int, int]:
     """Half-widths (rows, cols) of the window in which one clamped inference of Eq. 4 runs:
-    the model's influence extent, and at least one plot beyond the disk of ``radius_m``."""
-    disk = int(np.floor(radius_m / posterior.grid.plot_size_m + 1e-9)) + 1
+    the model's influence extent, and at least one plot beyond the disk of ``radius_m`` (in
+    plots of the size along each axis)."""
+    g = posterior.grid
+    disk_r = int(np.floor(radius_m / g.plot_width_m + 1e-9)) + 1
+    disk_c = int(np.floor(radius_m / g.plot_length_m + 1e-9)) + 1
     ext_r, ext_c = influence_extent(posterior.model)
-    return max(disk, ext_r), max(disk, ext_c)
+    return max(disk_r, ext_r), max(disk_c, ext_c)
 
 
 def expected_gain(
@@ -211,7 +214,7 @@ def expected_gain(
     evidence, messages, sendm = _for_object(posterior, "arrays", lambda: (
         np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
         _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across)))
-    disk = _disk_offsets(grid.plot_size_m, float(radius_m))
+    disk = _disk_offsets(grid.plot_width_m, grid.plot_length_m, float(radius_m))
     key = None
     if candidates is None:
         # a whole map is a pure function of these arrays; every mission of a campaign on one prior
@@ -246,10 +249,10 @@ _WHOLE_MAPS: OrderedDict[bytes, NDArray[np.float64]] = OrderedDict()
 
 
 @functools.lru_cache(maxsize=32)
-def _disk_offsets(plot_size_m: float, radius_m: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def _disk_offsets(width_m: float, length_m: float, radius_m: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """The disk's row and column offsets, each contiguous (what the kernel takes; writable, as
     the compiled signature expects: callers never modify them)."""
-    disk = FieldGrid(1, 1, plot_size_m).disk_offsets(radius_m)
+    disk = FieldGrid(1, 1, width_m, length_m).disk_offsets(radius_m)
     return np.ascontiguousarray(disk[:, 0]), np.ascontiguousarray(disk[:, 1])
 
 
@@ -277,9 +280,9 @@ def update_expected_gain(
     moved |= after.observed_mask != before.observed_mask
     moved = moved.reshape(grid.shape)
     if moved.any():
-        disk = radius_m / grid.plot_size_m
         ext_r, ext_c = influence_extent(after.model)
-        a_r, a_c = max(disk + 1, ext_r), max(disk + 1, ext_c)
+        a_r = max(radius_m / grid.plot_width_m + 1, ext_r)
+        a_c = max(radius_m / grid.plot_length_m + 1, ext_c)
         h_r, h_c = int(np.floor(a_r + 1e-9)), int(np.floor(a_c + 1e-9))
         dr, dc = np.mgrid[-h_r : h_r + 1, -h_c : h_c + 1]
         inside = (dr / max(a_r, 1e-9)) ** 2 + (dc / max(a_c, 1e-9)) ** 2 <= 1 + 1e-9

@@ -17,6 +17,12 @@ Fields
     known, K = ``n_classes``; what ``fieldscout generate`` samples), or a
     :class:`~fieldscout.fields.TruthFields` with its own K and mask (real survey fields). Plots
     outside the mask are outside the model (``mask=``): never flown, never scored.
+Plot sizes
+    ``plot_size`` (the plot's side, or its width across the rows) and ``plot_length`` (its
+    length along them; default ``plot_size``: square plots) apply to every field that stores
+    none; a :class:`~fieldscout.fields.TruthFields` that stores a plot width or length is flown
+    on it (a ``plot_size`` or ``plot_length`` given that contradicts it is refused). A side
+    neither stored nor given is 3 m for the width, the width for the length.
 Priors
     ``models=None``: each set is flown under the model it is named after (sampled sets
     ``"m1"``, ``"m2"``). Otherwise every set is flown under every named model, built on that
@@ -42,6 +48,7 @@ import contextlib
 import hashlib
 import json
 import logging
+import math
 import os
 import re
 import time
@@ -65,8 +72,8 @@ from ..validation import check_integer, check_number
 from .store import ResultStore
 
 __all__ = ["CHECKPOINTS", "LAUNCH_RULES", "REPORT_FILES", "STORE_FILES", "TIMING_KEYS", "CampaignField",
-           "MissionSpec", "campaign_fields", "fields_fingerprint", "launch_plots", "mission_seed", "parse_launches",
-           "run_campaign", "run_one"]
+           "MissionSpec", "campaign_fields", "field_plot_sizes", "fields_fingerprint", "launch_plots", "mission_seed",
+           "parse_launches", "run_campaign", "run_one"]
 
 log = logging.getLogger(__name__)
 
@@ -93,12 +100,16 @@ class CampaignField:
         Classes 0..K-1, -1 outside the mask.
     n_classes : int
         K.
+    plot_width_m, plot_length_m : float or None
+        The plot size stored with the field (``None``: not stored).
     """
 
     field_set: str
     index: int
     classes: NDArray[np.int8]
     n_classes: int
+    plot_width_m: float | None = None
+    plot_length_m: float | None = None
 
     @property
     def mask(self) -> NDArray[np.bool_]:
@@ -114,7 +125,8 @@ class MissionSpec:
     """One mission of a campaign (plain data: it travels to Dask workers).
 
     ``strategy`` is the canonical strategy spec (:func:`~fieldscout.strategies.format_strategy_spec`);
-    ``truth`` holds -1 on plots outside the mask.
+    ``truth`` holds -1 on plots outside the mask; ``plot_size`` is the plot's width (its side when
+    square) and ``plot_length`` its length along the rows (``None``: square).
     """
 
     strategy: str
@@ -132,6 +144,7 @@ class MissionSpec:
     sampling_limit: float
     noise: float = 0.0
     learn: bool = False
+    plot_length: float | None = None
 
     @property
     def key(self) -> tuple[str, str, str, int, int, float]:
@@ -151,7 +164,7 @@ def run_one(spec: MissionSpec) -> dict[str, Any]:
     name, options = parse_strategy_spec(spec.strategy)
     classes = np.asarray(spec.truth)
     inside = classes >= 0
-    grid = FieldGrid(*classes.shape, spec.plot_size)
+    grid = FieldGrid(*classes.shape, spec.plot_size, spec.plot_length)
     model = MODELS[spec.model](grid, n_classes=spec.n_classes, mask=None if inside.all() else inside.ravel())
     truth = np.where(inside, classes, 0).astype(np.int64)  # plots outside are never flown nor scored
     sensor = (NoisySensor.symmetric(truth, spec.n_classes, spec.noise, seed=spec.seed) if spec.noise else None)
@@ -205,9 +218,11 @@ def campaign_fields(fields: Mapping[str, ArrayLike | TruthFields], n_classes: in
     for name, value in fields.items():
         if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][\w.+-]*", name):
             raise InputError(f"field set name {name!r}: use letters, digits and . _ + - (it names files)")
+        sizes: tuple[float | None, float | None] = (None, None)
         if isinstance(value, TruthFields):
             k = value.n_classes
             arr = np.where(value.mask, value.classes, -1).astype(np.int8)
+            sizes = (value.plot_width_m, value.plot_length_m)
         else:
             k = check_integer(n_classes, "n_classes", minimum=2)
             a = np.asarray(value)
@@ -220,16 +235,18 @@ def campaign_fields(fields: Mapping[str, ArrayLike | TruthFields], n_classes: in
                 raise InputError(f"{name} fields must hold classes 0..{k - 1}, found {a.min()}..{a.max()}")
             arr = a.astype(np.int8)
         for i in range(arr.shape[0]):
-            out.append(CampaignField(name, i, arr[i], int(k)))
+            out.append(CampaignField(name, i, arr[i], int(k), *sizes))
     return out
 
 
 def fields_fingerprint(fields: Sequence[CampaignField]) -> str:
-    """SHA-256 of every field's set name, index, K, shape, classes and mask, in order: the same
-    fields in another order are another campaign (their seeds and keys differ)."""
+    """SHA-256 of every field's set name, index, K, shape, classes, mask and stored plot size, in
+    order: the same fields in another order are another campaign (their seeds and keys differ)."""
     h = hashlib.sha256()
     for f in fields:
         h.update(repr((f.field_set, f.index, f.n_classes, f.classes.shape)).encode())
+        if f.plot_width_m is not None or f.plot_length_m is not None:  # none stored: as it always was
+            h.update(repr((f.plot_width_m, f.plot_length_m)).encode())
         h.update(np.ascontiguousarray(f.classes, dtype=np.int8).tobytes())  # -1 marks the mask
     return h.hexdigest()
 
@@ -380,7 +397,8 @@ def run_campaign(
     budgets: Sequence[float] | None = None,
     launches: str = "default",
     seed: int = 0,
-    plot_size: float = 3.0,
+    plot_size: float | None = None,
+    plot_length: float | None = None,
     n_classes: int = 4,
     sampling_limit: float = 0.5,
     noise: float = 0.0,
@@ -410,8 +428,9 @@ def run_campaign(
     launches : {"default", "corners", "random:N"}
     seed : int
         Seeds the missions and random launch points (module docstring).
-    plot_size : float
-        Side of a plot in metres (every field).
+    plot_size, plot_length : float, optional
+        A plot's side in metres, or its width across the rows and its length along them, for
+        the fields that store no plot size (module docstring); default 3 m square plots.
     n_classes : int
         K of the fields given as arrays.
     noise : float
@@ -461,13 +480,16 @@ def run_campaign(
     budget_list = _budgets(cm.name, budget, budgets)
     launches = parse_launches(launches)
     seed = check_integer(seed, "seed", minimum=0)
-    plot_size = check_number(plot_size, "plot_size", minimum=0.0, include_minimum=False)
+    sizes = field_plot_sizes(flist, plot_size, plot_length)
+    plot_size = 3.0 if plot_size is None else check_number(plot_size, "plot_size", minimum=0.0, include_minimum=False)
     sampling_limit = check_number(sampling_limit, "sampling_limit", minimum=0.0, maximum=1.0,
                                   include_minimum=False)
     config = {"cost_model": cm.name, "budgets": budget_list, "seed": seed, "plot_size": plot_size,
               "sampling_limit": sampling_limit, "noise": float(noise), "launches": launches, "learn": learn,
               "fields": {"sets": [[s, sum(f.field_set == s for f in flist)] for s in set_names],
                          "sha256": fields_fingerprint(flist)}}
+    if plot_length is not None:  # not given: the configuration as it always was
+        config["plot_length"] = float(plot_length)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out, "campaign folder") if lock else contextlib.nullcontext():
@@ -482,7 +504,7 @@ def run_campaign(
         store.set_meta("config", config)
         for s in set_names:
             save_npy(out / f"fields-{s}.npy", np.stack([f.classes for f in flist if f.field_set == s]))
-        todo = _missions(flist, set_names, priors, specs_s, budget_list, launches, cm.name, seed, plot_size,
+        todo = _missions(flist, set_names, priors, specs_s, budget_list, launches, cm.name, seed, sizes,
                          sampling_limit, float(noise), learn)
         done = store.done()
         pending = [m for m in todo if m.key not in done]
@@ -493,9 +515,10 @@ def run_campaign(
 
 def _missions(flist: Sequence[CampaignField], set_names: Sequence[str], priors: Mapping[str, list[str]],
               strategies: Sequence[str], budgets: Sequence[float], launches: str, cost_model: str, seed: int,
-              plot_size: float, sampling_limit: float, noise: float, learn: bool) -> list[MissionSpec]:
+              sizes: Sequence[tuple[float, float | None]], sampling_limit: float, noise: float,
+              learn: bool) -> list[MissionSpec]:
     out = []
-    for f in flist:
+    for f, (width, length) in zip(flist, sizes, strict=True):
         s_no = set_names.index(f.field_set)
         rng = _launch_rng(seed, s_no, f.index) if launches.startswith("random") else None
         plots = launch_plots(f.mask, launches, rng)
@@ -505,8 +528,28 @@ def _missions(flist: Sequence[CampaignField], set_names: Sequence[str], priors: 
                 for b in budgets:
                     for s in strategies:
                         out.append(MissionSpec(s, model, f.field_set, f.index, li, lp, f.classes, f.n_classes,
-                                               cost_model, float(b), ms, plot_size, sampling_limit, noise,
-                                               learn))
+                                               cost_model, float(b), ms, width, sampling_limit, noise,
+                                               learn, length))
+    return out
+
+
+def field_plot_sizes(flist: Sequence[CampaignField], plot_size: float | None,
+                plot_length: float | None) -> list[tuple[float, float | None]]:
+    """Each field's plot (width, length or ``None`` when square): stored with the field, else
+    given, else 3 m square (module docstring); a given size contradicting a stored one is an
+    :class:`InputError`."""
+    given = [check_number(v, name, minimum=0.0, include_minimum=False) if v is not None else None
+             for v, name in ((plot_size, "plot_size"), (plot_length, "plot_length"))]
+    out = []
+    for f in flist:
+        for stored, value, name, what in ((f.plot_width_m, given[0], "plot_size", "width"),
+                                          (f.plot_length_m, given[1], "plot_length", "length")):
+            if stored is not None and value is not None and not math.isclose(stored, value, rel_tol=1e-9):
+                raise InputError(f"{name} {value:g} m contradicts the plot {what} {stored:g} m stored with field "
+                                 f"{f.label}; leave it out to fly the stored size")
+        width = f.plot_width_m if f.plot_width_m is not None else given[0] if given[0] is not None else 3.0
+        length = f.plot_length_m if f.plot_length_m is not None else given[1]
+        out.append((float(width), None if length is None or length == width else float(length)))
     return out
 
 

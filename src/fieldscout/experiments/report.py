@@ -300,6 +300,7 @@ def write_report(records: Sequence[dict[str, Any]], out: str | Path, *, strategi
     strategies : strategy specs, in column order
     cost_model : "paper" or "energy"
     fields : the campaign's fields (for the path figure)
+    plot_size : the plot side of records that do not say which plot size they flew
     budget, budgets : the campaign's budget(s)
     per_field : bool
         Also tabulate each field on its own (real-field campaigns).
@@ -426,8 +427,8 @@ def _figure_path(records: Sequence[dict[str, Any]], path: Path, fields: Mapping[
                   if f.field_set == rec["field_set"] and f.index == rec["field"]), None)
     if truth is None:
         return None
-    grid = FieldGrid(*truth.classes.shape, plot_size)
-    s = rec["summary"]
+    s = rec["summary"]  # the plot size the mission flew (records before it was kept: plot_size)
+    grid = FieldGrid(*truth.classes.shape, s.get("plot_width_m", plot_size), s.get("plot_length_m"))
     return plot_path(np.where(truth.mask, truth.classes, 0), grid, truth.n_classes, rec["launch_plot"], rec["path"],
                      path, f"{pick} on {rec['field_set']}[{rec['field']}] ({rec['model'].upper()} prior): "
                      f"{s['observations']} observations, {s['distance_m']:.0f} m",

@@ -176,7 +176,8 @@ def import_table(
         How several records in one plot or cell are combined. Default with ``xy``: ``"mean"``;
         without: none, a plot given twice is an error (a missing ``where`` filter, usually).
     plot_width_m, plot_length_m : float, optional
-        Plot size across and along the rows, stored with the field (the grid is still square).
+        Plot size across and along the rows, stored with the field; missions on it fly plots of
+        that size (see :mod:`fieldscout.grid`).
     source : str, optional
         Stored with the field; default: the path.
 

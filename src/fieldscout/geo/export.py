@@ -171,8 +171,8 @@ def write_map_rasters(posterior: Posterior, field: GeoField, path: str | Path, *
         (nearest neighbour) onto an unrotated UTM grid, for web and tiling tools that ignore a
         rotated geotransform.
     north_up_resolution_m : float, optional
-        Pixel size of the north-up copies; default half a plot, fine enough that the pixel under
-        every plot centre keeps that plot's values.
+        Pixel size of the north-up copies; default half a plot's shorter side, fine enough that
+        the pixel under every plot centre keeps that plot's values.
 
     Returns
     -------
@@ -200,7 +200,7 @@ def write_map_rasters(posterior: Posterior, field: GeoField, path: str | Path, *
     written = _write_class_tif(path, classes, crs, field.affine(), k)
     written.append(_write_prob_tif(_sibling(path, "prob"), probs, names, labels, crs, field.affine()))
     if north_up:
-        res = float(north_up_resolution_m) if north_up_resolution_m is not None else g.plot_size_m / 2
+        res = float(north_up_resolution_m) if north_up_resolution_m is not None else g.shortest_side_m / 2
         if not (math.isfinite(res) and res > 0):
             raise InputError(f"north_up_resolution_m must be positive, got {north_up_resolution_m!r}")
         nu, tr = _north_up(classes[None], field, CLASS_NODATA, res)

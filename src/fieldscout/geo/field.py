@@ -4,8 +4,9 @@ grid in the field's UTM zone.
 Boundaries are read through GDAL/OGR (pyogrio): GeoJSON, KML/KMZ, shapefile (with its ``.prj``),
 GeoPackage and FlatGeobuf, and reprojected with pyproj. The grid is laid over the polygon's
 bounding box in a frame turned to the field's longest edge (or to a given tillage bearing):
-columns run along that direction (the rows of the crop), rows across it. Plots whose centre lies
-outside the polygon are masked out.
+columns run along that direction (the rows of the crop), rows across it. A plot's length runs
+along that direction (from one column to the next), its width across it (from one row to the
+next); see :mod:`fieldscout.grid`. Plots whose centre lies outside the polygon are masked out.
 """
 
 from __future__ import annotations
@@ -362,13 +363,14 @@ class GeoField:
         return self.to_lonlat(self.centres_utm(plots))
 
     def plot_corners_utm(self) -> NDArray:
-        """UTM corners of every plot, shape (N, 5, 2), closed rings."""
-        s = self.grid.plot_size_m
+        """UTM corners of every plot, shape (N, 5, 2), closed rings (``plot_length_m`` along the
+        columns axis, ``plot_width_m`` along the rows axis)."""
+        su, sv = self.grid.spacing_m
         r, c = np.divmod(np.arange(self.grid.n_plots), self.grid.cols)
-        du = np.array([0, 1, 1, 0, 0]) * s
-        dv = np.array([0, 0, 1, 1, 0]) * s
-        u = c[:, None] * s + du[None, :]
-        v = r[:, None] * s + dv[None, :]
+        du = np.array([0, 1, 1, 0, 0]) * su
+        dv = np.array([0, 0, 1, 1, 0]) * sv
+        u = c[:, None] * su + du[None, :]
+        v = r[:, None] * sv + dv[None, :]
         return self.local_to_utm(u, v)
 
     def affine(self):
@@ -376,8 +378,8 @@ class GeoField:
         from rasterio.transform import Affine
 
         eu, ev = self.axes
-        s = self.grid.plot_size_m
-        return Affine(eu[0] * s, ev[0] * s, self.origin[0], eu[1] * s, ev[1] * s, self.origin[1])
+        su, sv = self.grid.spacing_m  # a pixel is a plot: its length along a row of pixels
+        return Affine(eu[0] * su, ev[0] * sv, self.origin[0], eu[1] * su, ev[1] * sv, self.origin[1])
 
 
 def _longest_edge_theta(poly) -> float:
@@ -390,7 +392,8 @@ def _longest_edge_theta(poly) -> float:
 
 
 def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | None = None, *,
-               layer: str | int | None = None, crs: str | int | None = None) -> GeoField:
+               layer: str | int | None = None, crs: str | int | None = None,
+               plot_length_m: float | None = None) -> GeoField:
     """Read a field boundary and lay the plot grid over it.
 
     Parameters
@@ -399,7 +402,10 @@ def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | 
         A boundary file, as for :func:`read_boundary` (GeoJSON, KML/KMZ, shapefile with ``.prj``,
         GeoPackage, FlatGeobuf), in any CRS that pyproj knows.
     plot_size_m : float
-        Side of a plot.
+        Side of a plot; with ``plot_length_m``, its width (across the tillage direction).
+    plot_length_m : float, optional
+        A plot's length along the tillage direction (from one column to the next); default
+        ``plot_size_m`` (square plots).
     bearing_deg : float, optional
         Tillage direction, degrees clockwise from north; default: the longest edge.
     layer, crs
@@ -420,6 +426,10 @@ def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | 
 
     if not (isinstance(plot_size_m, int | float) and plot_size_m > 0):
         raise InputError(f"plot_size_m must be positive, got {plot_size_m!r}")
+    if plot_length_m is not None and not (isinstance(plot_length_m, int | float) and plot_length_m > 0):
+        raise InputError(f"plot_length_m must be positive, got {plot_length_m!r}")
+    length_m = plot_size_m if plot_length_m is None else plot_length_m
+    plots = f"{plot_size_m} m" if length_m == plot_size_m else f"{length_m} m x {plot_size_m} m"
     geom, src, lonlat = _read_checked(path, layer, crs)
     c = lonlat.centroid
     epsg = utm_epsg(c.x, c.y)  # one zone for the whole field, from its centroid
@@ -435,16 +445,16 @@ def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | 
     pts = np.asarray(utm.exterior.coords if hasattr(utm, "exterior") else
                      np.concatenate([np.asarray(g.exterior.coords) for g in utm.geoms]))
     u, v = pts @ eu, pts @ ev
-    cols = max(1, math.ceil((u.max() - u.min()) / plot_size_m - 1e-9))
+    cols = max(1, math.ceil((u.max() - u.min()) / length_m - 1e-9))
     rows = max(1, math.ceil((v.max() - v.min()) / plot_size_m - 1e-9))
     if rows * cols > MAX_PLOTS:
-        raise InputError(f"{path}: a {rows} x {cols} grid of {plot_size_m} m plots is too large "
+        raise InputError(f"{path}: a {rows} x {cols} grid of {plots} plots is too large "
                          f"(at most {MAX_PLOTS:,} plots); use larger plots")
     origin = tuple(u.min() * eu + v.min() * ev)
-    grid = FieldGrid(rows, cols, plot_size_m)
+    grid = FieldGrid(rows, cols, plot_size_m, plot_length_m)
     field = GeoField(grid, np.ones(grid.n_plots, bool), epsg, origin, theta, lonlat, utm, str(path), source_crs)
     centres = field.centres_utm()
     mask = shapely.contains_xy(utm, centres[:, 0], centres[:, 1])
     if not mask.any():
-        raise InputError(f"{path}: the field is smaller than one {plot_size_m} m plot")
+        raise InputError(f"{path}: the field is smaller than one {plots} plot")
     return GeoField(grid, mask, epsg, origin, theta, lonlat, utm, str(path), source_crs)

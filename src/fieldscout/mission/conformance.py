@@ -29,7 +29,8 @@ def check_vehicle(vehicle: Vehicle, grid: FieldGrid) -> None:
     nb = int(grid.neighbours(start)[0])
     metres, joules = vehicle.fly_to(nb)
     assert vehicle.position == nb, "fly_to did not move the vehicle"
-    assert abs(metres - grid.plot_size_m) < 1e-6 * grid.plot_size_m + 0.5, f"adjacent leg measured {metres} m"
+    side = float(grid.distance_m(start, nb))  # the plot's length along the rows, its width across them
+    assert abs(metres - side) < 1e-6 * side + 0.5, f"adjacent leg measured {metres} m"
     assert joules >= 0 and vehicle.energy_j >= before_e, "energy must not decrease"
     assert abs(vehicle.distance_m - before_d - metres) < 1e-6 + 0.5, "distance_m does not add up"
     e = vehicle.hover_for_observation()

@@ -185,13 +185,14 @@ class MavlinkVehicle(VehicleAccounts):
         Battery needed to take off, and below which the vehicle is sent home; ``None`` skips the
         check (a vehicle that reports no battery level).
     gps_error_m : float
-        Expected GPS error; the photo tolerance is half a plot plus this (or ``tolerance_m``).
+        Expected GPS error; the photo tolerance is half a plot (its shorter side) plus this (or
+        ``tolerance_m``).
     tolerance_m : float, optional
     max_speed_m_s : float
         A fix implying a faster flight than this is a glitch and not counted.
     launch_tolerance_m : float, optional
         Largest distance between the vehicle's home and the launch plot centre (default 25 m,
-        at least two plots).
+        at least two plots along their longer side).
     timeout_s, retries : float, int
         Wait for each reply of the mission and command protocols before resending, and resends.
     link_timeout_s : float
@@ -251,11 +252,12 @@ class MavlinkVehicle(VehicleAccounts):
         self.arm = bool(arm)
         self.takeoff_battery_pct = takeoff_battery_pct
         self.min_battery_pct = min_battery_pct
-        self.tolerance_m = float(tolerance_m) if tolerance_m is not None else field.grid.plot_size_m / 2 + gps_error_m
+        self.tolerance_m = (float(tolerance_m) if tolerance_m is not None
+                            else field.grid.shortest_side_m / 2 + gps_error_m)
         self.gps_error_m = float(gps_error_m)
         self.max_speed_m_s = float(max_speed_m_s)
         self.launch_tolerance_m = (float(launch_tolerance_m) if launch_tolerance_m is not None
-                                   else max(25.0, 2 * field.grid.plot_size_m))
+                                   else max(25.0, 2 * max(field.grid.spacing_m)))
         self.timeout_s, self.retries = float(timeout_s), int(retries)
         self.link_timeout_s, self.link_recover_s = float(link_timeout_s), float(link_recover_s)
         self.preflight_timeout_s, self.arm_wait_s = float(preflight_timeout_s), float(arm_wait_s)

@@ -24,6 +24,7 @@ from .._io import array_fingerprint
 from ..baselines import commonest_class_map, nearest_neighbour_map, true_commonest_share
 from ..costs import CostModel, get_cost_model
 from ..errors import InputError, JournalMismatchError
+from ..grid import FieldGrid
 from ..mrf.belief_propagation import Posterior
 from ..mrf.model import PairwiseMRF
 from ..quality import ces, eps_per_plot
@@ -47,8 +48,11 @@ def default_launch(rows: int, cols: int) -> int:
 
 
 def model_fingerprint(model: PairwiseMRF) -> str:
-    """A short SHA-256 of a model's grid, potentials and mask: ties a journal to its prior."""
-    h = hashlib.sha256(repr((model.grid.rows, model.grid.cols, model.grid.plot_size_m, model.n_classes)).encode())
+    """A short SHA-256 of a model's grid (its plot sizes included), potentials and mask: ties a
+    journal to its prior."""
+    g = model.grid
+    sizes = (g.plot_size_m,) if g.is_square else (g.plot_size_m, g.plot_length_m)  # square: as it always was
+    h = hashlib.sha256(repr((g.rows, g.cols, *sizes, model.n_classes)).encode())
     for a in (model.log_along, model.log_across, model.log_unary, model.mask):
         h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()[:16]
@@ -177,6 +181,7 @@ class Mission:
         """What the journal's first line records: these settings, the prior's and the truth's
         fingerprints, and anything the caller adds (the command line's own settings)."""
         return {"mission": self.to_config(), "model": {"name": model.name, "fingerprint": model_fingerprint(model)},
+                "grid": _grid_record(model.grid),
                 "truth": None if truth is None else array_fingerprint(np.asarray(truth)), **extra}
 
     def launch_plot(self, model: PairwiseMRF) -> int:
@@ -289,6 +294,12 @@ class Mission:
         if "mission" in header and not same(header["mission"], self.to_config()):
             raise JournalMismatchError("the journal was written by a mission with other settings: "
                                        "it is not the journal of this mission")
+        grid = header.get("grid")
+        if isinstance(grid, Mapping) and not same(grid, _grid_record(model.grid)):
+            was, now = (f"{g['rows']} x {g['cols']} plots of {g['plot_length_m']:g} m x {g['plot_width_m']:g} m"
+                        for g in (grid, _grid_record(model.grid)))
+            raise JournalMismatchError(f"the journal was flown over {was} (length x width), this mission has {now}: "
+                                       "it is not the journal of this mission")
         fp = (header.get("model") or {}).get("fingerprint")
         if fp is not None and fp != model_fingerprint(model):
             raise JournalMismatchError("the journal was written over another prior or field grid: "
@@ -317,6 +328,8 @@ class Mission:
             "budget_unit": cm.budget_unit,
             "seed": self.seed,
             "launch": launch,
+            "plot_width_m": grid.plot_width_m,
+            "plot_length_m": grid.plot_length_m,
             "sampling_limit": self.sampling_limit,
             "observations": len(state.path),
             "distance_m": round(v.distance_m, 6),
@@ -348,6 +361,12 @@ class Mission:
         if outcome:
             summary["decided"] = outcome
         return MissionResult(post, estimate, trace.rows, summary, list(state.path), launch, truth)
+
+
+def _grid_record(grid: FieldGrid) -> dict[str, Any]:
+    """The field grid as the journal header records it: rows, columns and the plot's sizes."""
+    return {"rows": grid.rows, "cols": grid.cols, "plot_width_m": grid.plot_width_m,
+            "plot_length_m": grid.plot_length_m}
 
 
 def _contents(resume: JournalContents | Sequence[dict[str, Any]] | None) -> JournalContents | None:

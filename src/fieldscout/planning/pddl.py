@@ -3,7 +3,9 @@
 STRIPS with action costs (``:action-costs``), no conditional effects, so that any classical
 planner accepts it:
 
-* ``(goto ?from ?to)``: between 4-neighbour plots, cost one move;
+* ``(goto ?from ?to)``: between 4-neighbour plots, cost one move; on rectangular plots it joins
+  the neighbours along the rows (cost ``cost_per_m`` times the plot length) and
+  ``(goto-across ?from ?to)`` those across them (``(adjacent-across ?a ?b)``, times the width);
 * ``(observe ?p)``: marks ``(observed ?p)``, cost ``observe_cost``;
 * ``(mark ?p ?g)``: free; once ``?p`` is observed, every goal ``?g`` it covers (``(covers ?p ?g)``:
   the plot itself, and its neighbours under neighbour coverage) becomes ``(covered ?g)``.
@@ -28,18 +30,25 @@ def _cost(value: float, scale: int) -> int:
 def to_pddl(task: NavigationTask, *, cost_scale: int = 10, name: str = "fieldscout") -> tuple[str, str]:
     """Return ``(domain, problem)`` PDDL texts for ``task``."""
     grid = task.grid
-    move = _cost(task.cost_per_m * grid.plot_size_m, cost_scale)
+    move = _cost(task.cost_per_m * grid.plot_length_m, cost_scale)
     observe = _cost(task.observe_cost, cost_scale)
+    move_across = _cost(task.cost_per_m * grid.plot_width_m, cost_scale)
+    across = "" if grid.is_square else f"""
+  (:action goto-across
+    :parameters (?from ?to - plot)
+    :precondition (and (at ?from) (adjacent-across ?from ?to))
+    :effect (and (at ?to) (not (at ?from)) (increase (total-cost) {move_across})))"""
+    across_predicate = "" if grid.is_square else " (adjacent-across ?a ?b - plot)"
     domain = f"""(define (domain {name}-navigation)
   (:requirements :strips :typing :action-costs)
   (:types plot)
-  (:predicates (at ?p - plot) (adjacent ?a ?b - plot) (observed ?p - plot)
+  (:predicates (at ?p - plot) (adjacent ?a ?b - plot){across_predicate} (observed ?p - plot)
                (covers ?p ?g - plot) (covered ?g - plot))
   (:functions (total-cost) - number)
   (:action goto
     :parameters (?from ?to - plot)
     :precondition (and (at ?from) (adjacent ?from ?to))
-    :effect (and (at ?to) (not (at ?from)) (increase (total-cost) {move})))
+    :effect (and (at ?to) (not (at ?from)) (increase (total-cost) {move}))){across}
   (:action observe
     :parameters (?p - plot)
     :precondition (at ?p)
@@ -51,7 +60,12 @@ def to_pddl(task: NavigationTask, *, cost_scale: int = 10, name: str = "fieldsco
 )
 """
     plots = [f"p{i}" for i in range(grid.n_plots)]
-    adjacent = [f"(adjacent p{a} p{b}) (adjacent p{b} p{a})" for a, b in grid.edges().tolist()]
+    if grid.is_square:
+        adjacent = [f"(adjacent p{a} p{b}) (adjacent p{b} p{a})" for a, b in grid.edges().tolist()]
+    else:
+        adjacent = [f"(adjacent p{a} p{b}) (adjacent p{b} p{a})" for a, b in grid.edges_along_rows().tolist()]
+        adjacent += [f"(adjacent-across p{a} p{b}) (adjacent-across p{b} p{a})"
+                     for a, b in grid.edges_across_rows().tolist()]
     covers = []
     for g in task.goals:
         for c in task.candidates(g).tolist():

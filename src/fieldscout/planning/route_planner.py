@@ -119,8 +119,8 @@ def _site(task: NavigationTask, plot: int, goals: Sequence[int]) -> Site:
 def _cover_matrix(task: NavigationTask, plots: NDArray[np.int64]) -> NDArray[np.bool_]:
     """``cover[i, j]``: observing ``plots[i]`` covers goal j."""
     goals = np.asarray(task.goals, dtype=np.int64)
-    reach = 0.0 if task.coverage == "self" else task.grid.plot_size_m
-    return task.grid.distance_m(plots[:, None], goals[None, :], "manhattan") <= reach + 1e-9
+    reach = 0 if task.coverage == "self" else 1  # the plot itself, or it and its 4 neighbours
+    return task.grid.steps(plots[:, None], goals[None, :]) <= reach
 
 
 def _route_cost(task: NavigationTask, sites: Sites) -> float:

@@ -5,7 +5,7 @@ Needs the optional extra ``fieldscout[lapkt]``. STRIPS encoding, through LAPKT's
 
 * atoms ``at(p)`` for each plot and ``covered(g)`` for each goal;
 * ``goto(p, q)`` for 4-neighbours p, q: pre ``at(p)``; add ``at(q)``, delete ``at(p)``; cost = one
-  move (``cost_per_m * plot_size_m``);
+  move (``cost_per_m`` times the plot's length along the rows, its width across them);
 * ``observe(p)`` for each plot that covers some goal: pre ``at(p)``; add ``covered(g)`` for every
   goal it covers (the plot itself, and its neighbours under neighbour coverage); cost
   ``observe_cost``;
@@ -67,11 +67,12 @@ def siw_plan(task: NavigationTask, *, iw_bound: int = 2, time_limit_s: float | N
         return build_plan(task, [], "siw", time.perf_counter() - t0)
     n = grid.n_plots
     goal_atom = {g: n + i for i, g in enumerate(task.goals)}
-    move_cost = task.cost_per_m * grid.plot_size_m
     actions: list[tuple[str, int, list[tuple[int, bool]], float]] = []
-    for a, b in grid.edges().tolist():
-        for u, v in ((a, b), (b, a)):
-            actions.append((f"goto_{u}_{v}", u, [(v, False), (u, True)], move_cost))
+    for edges, side in ((grid.edges_along_rows(), grid.plot_length_m), (grid.edges_across_rows(), grid.plot_width_m)):
+        move_cost = task.cost_per_m * side
+        for a, b in edges.tolist():
+            for u, v in ((a, b), (b, a)):
+                actions.append((f"goto_{u}_{v}", u, [(v, False), (u, True)], move_cost))
     observable = sorted({int(c) for g in task.goals for c in task.candidates(g)})
     for plot in observable:
         effects = [(goal_atom[int(g)], False) for g in task.covers(plot)]

@@ -52,7 +52,8 @@ class NavigationTask:
     metric : {"manhattan", "euclidean"}
         Grid moves between adjacent plots (the paper) or straight flight between plot centres.
     cost_per_m : float, optional
-        Planning cost of one metre flown; default ``1 / plot_size_m`` (one unit per adjacent move).
+        Planning cost of one metre flown; default ``1 / plot_size_m`` (one unit per adjacent move;
+        on rectangular plots ``1 / grid.shortest_side_m``, one unit per move across the shorter side).
     observe_cost : float
         Planning cost of one observation, in the same units (the paper: "slightly higher" than a
         move; 1.1).
@@ -102,7 +103,7 @@ class NavigationTask:
             raise InputError(f"coverage must be 'self' or 'neighbours', got {self.coverage!r}")
         if self.metric not in ("manhattan", "euclidean"):
             raise InputError(f"metric must be 'manhattan' or 'euclidean', got {self.metric!r}")
-        cpm = 1.0 / g.plot_size_m if self.cost_per_m is None else self.cost_per_m
+        cpm = 1.0 / g.shortest_side_m if self.cost_per_m is None else self.cost_per_m
         object.__setattr__(self, "cost_per_m", _number("cost_per_m", cpm))
         object.__setattr__(self, "observe_cost", _number("observe_cost", self.observe_cost))
         if isinstance(self.budget, bool) or not isinstance(self.budget, int | float | np.number) \
@@ -121,8 +122,7 @@ class NavigationTask:
         goals = np.asarray(self.goals, dtype=np.int64)
         if self.coverage == "self":
             return goals[goals == observation]
-        return goals[self.grid.distance_m(goals, observation, "manhattan")
-                     <= self.grid.plot_size_m + 1e-9]
+        return goals[self.grid.steps(goals, observation) <= 1]
 
     def covered_by(self, observations: Sequence[int]) -> set[int]:
         """Goals covered by a set of observations."""
@@ -258,7 +258,7 @@ class Plan:
             # the waypoints are the flight: each step one adjacent plot
             a, b = np.asarray(wp[:-1], dtype=np.int64), np.asarray(wp[1:], dtype=np.int64)
             steps = g.distance_m(a, b, "manhattan") if len(wp) > 1 else np.zeros(0)
-            if np.any(np.abs(steps - g.plot_size_m) > 1e-9):
+            if len(wp) > 1 and np.any(g.steps(a, b) != 1):
                 raise PlanCheckError("consecutive Manhattan waypoints must be adjacent plots")
             length = float(steps.sum())
         else:
@@ -296,8 +296,11 @@ def build_plan(task: NavigationTask, observations: Sequence[int], planner: str,
             wp = [stops[0]] + [b for a, b in itertools.pairwise(stops) if b != a]
     else:
         wp = [int(w) for w in waypoints]
-    if task.metric == "manhattan":
+    if task.metric == "manhattan" and task.grid.is_square:
         length = float(task.grid.plot_size_m * (len(wp) - 1))
+    elif task.metric == "manhattan":  # adjacent steps: a plot's length along the rows, its width across
+        w = np.asarray(wp, dtype=np.int64)
+        length = float(task.grid.distance_m(w[:-1], w[1:], "manhattan").sum()) if len(w) > 1 else 0.0
     else:
         length = task.route_length_m(obs)
     ret = 0.0

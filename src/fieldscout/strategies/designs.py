@@ -286,7 +286,7 @@ def candidate_designs(grid: FieldGrid, mask: ArrayLike | None = None, *,
     """
     inside = _check_mask(grid, mask)
     coarse = grid.n_plots > COARSE_ABOVE_PLOTS if coarse is None else bool(coarse)
-    key = (grid.rows, grid.cols, grid.plot_size_m, inside.tobytes(), coarse)
+    key = (grid.rows, grid.cols, grid.plot_size_m, grid.plot_length_m, inside.tobytes(), coarse)
     if key in _CATALOGUES:
         _CATALOGUES.move_to_end(key)
         return list(_CATALOGUES[key])
@@ -703,7 +703,7 @@ def _model_key(model: PairwiseMRF) -> bytes:
     h = hashlib.blake2b(digest_size=16)
     g = model.grid
     h.update(np.array([g.rows, g.cols, model.n_classes], dtype=np.int64).tobytes())
-    h.update(np.float64(g.plot_size_m).tobytes())
+    h.update(np.float64([g.plot_size_m, g.plot_length_m]).tobytes())
     for a in (model.log_along, model.log_across, model.log_unary):
         h.update(np.ascontiguousarray(a).tobytes())
     h.update(np.packbits(model.mask).tobytes())
@@ -960,7 +960,7 @@ def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metr
                       ) -> tuple[list[Design], list[NDArray[np.int64]]]:
     """The catalogue and each design's flight orders (``ORDERS`` per design, design-major),
     cached: they depend on the start plot but not on the budget."""
-    key = (grid.rows, grid.cols, grid.plot_size_m, mask.tobytes(), start, metric)
+    key = (grid.rows, grid.cols, grid.plot_size_m, grid.plot_length_m, mask.tobytes(), start, metric)
     if key not in _ORDERS_CACHE:
         designs = candidate_designs(grid, mask)
         seqs = [flight_order(d, grid, start, o, metric) for d in designs for o in ORDERS]
