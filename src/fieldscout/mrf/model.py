@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -18,6 +18,20 @@ from ..grid import FieldGrid
 
 if TYPE_CHECKING:
     from .belief_propagation import Posterior
+
+    class _MaskField:
+        """How type checkers see :attr:`PairwiseMRF.mask` (nothing of it exists at run time).
+
+        The constructor takes any boolean array-like or ``None`` (every plot); ``__post_init__``
+        always stores a read-only ``(N,)`` bool array, so reading the attribute gives an array.
+        """
+
+        @overload
+        def __get__(self, obj: None, owner: type) -> _MaskField: ...
+        @overload
+        def __get__(self, obj: object, owner: type) -> NDArray[np.bool_]: ...
+        def __get__(self, obj: object, owner: type) -> NDArray[np.bool_] | _MaskField: ...
+        def __set__(self, obj: object, value: ArrayLike | None) -> None: ...
 
 __all__ = ["PAIR_FORMS", "PairForm", "PairwiseMRF", "from_potentials", "m1", "m2", "pair_feature", "parametric"]
 
@@ -64,7 +78,10 @@ class PairwiseMRF:
     log_unary: NDArray[np.float64]
     name: str = "user"
     params: Mapping[str, float] = field(default_factory=dict)
-    mask: NDArray[np.bool_] | None = None
+    if TYPE_CHECKING:
+        mask: _MaskField = _MaskField()
+    else:
+        mask: NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         k = self.n_classes
