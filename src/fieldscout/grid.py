@@ -9,7 +9,7 @@ neighbours, two plots one above the other are "across rows" neighbours.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -80,6 +80,10 @@ class FieldGrid:
             )
         return arr
 
+    @overload
+    def index(self, row: int, col: int) -> int: ...
+    @overload
+    def index(self, row: ArrayLike, col: ArrayLike) -> int | NDArray[np.int64]: ...
     def index(self, row: ArrayLike, col: ArrayLike) -> int | NDArray[np.int64]:
         """Flat index of the plot at ``(row, col)``; arrays give arrays."""
         r = np.asarray(row, dtype=np.int64)
@@ -91,6 +95,10 @@ class FieldGrid:
         out = r * self.cols + c
         return int(out) if out.ndim == 0 else out
 
+    @overload
+    def rowcol(self, plot: int) -> tuple[int, int]: ...
+    @overload
+    def rowcol(self, plot: ArrayLike) -> tuple[int, int] | tuple[NDArray, NDArray]: ...
     def rowcol(self, plot: ArrayLike) -> tuple[int, int] | tuple[NDArray, NDArray]:
         """``(row, col)`` of a flat index; arrays give a pair of arrays."""
         p = self.check_plots(plot)

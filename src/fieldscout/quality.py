@@ -9,7 +9,7 @@ import functools
 import hashlib
 import weakref
 from collections import OrderedDict
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -133,7 +133,11 @@ def _for_object(obj: object, name: Any, compute: Any) -> Any:
     entry = _DERIVED.get(id(obj))
     if entry is None or entry[0]() is not obj:
         key = id(obj)
-        entry = (weakref.ref(obj, lambda _ref, key=key: _DERIVED.pop(key, None)), {})
+
+        def forget(_ref: weakref.ref[object], key: int = key) -> None:
+            _DERIVED.pop(key, None)
+
+        entry = (weakref.ref(obj, forget), {})
         _DERIVED[key] = entry
     values = entry[1]
     if name not in values:
@@ -154,7 +158,7 @@ def expected_gain(
     radius_m: float = DEFAULT_GAIN_RADIUS_M,
     *,
     candidates: ArrayLike | None = None,
-    window_half: int | None = None,
+    window_half: int | tuple[int, int] | None = None,
     tol: float = 3e-4,
     max_sweeps: int = 50,
 ) -> NDArray[np.float64]:
@@ -193,7 +197,7 @@ def expected_gain(
         raise InputError(f"radius_m must be a non-negative number, got {radius_m!r}")
     half = _for_object(posterior, ("half", float(radius_m)), lambda: gain_window_half(posterior, radius_m)) \
         if window_half is None else window_half
-    half_r, half_c = (half, half) if np.ndim(half) == 0 else half
+    half_r, half_c = cast("tuple[int, int]", (half, half) if np.ndim(half) == 0 else half)
     half_r, half_c = int(half_r), int(half_c)
     if half_r < 0 or half_c < 0:
         raise InputError(f"window_half must be >= 0, got {window_half!r}")
@@ -260,7 +264,7 @@ def update_expected_gain(
     radius_m: float = DEFAULT_GAIN_RADIUS_M,
     *,
     change_tol: float = 0.01,
-    **options: float,
+    **options: Any,
 ) -> NDArray[np.float64]:
     """Refresh a gain map after new evidence, recomputing only the plots it can have moved.
 
