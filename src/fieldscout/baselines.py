@@ -50,10 +50,10 @@ def _photos(grid: FieldGrid, observed: Mapping[int, int], inside: NDArray[np.boo
     if not observed:
         raise InputError("no photos yet: a baseline map needs at least one observed plot")
     plots = grid.check_plots(np.fromiter(observed.keys(), dtype=np.float64, count=len(observed)), "observed plot")
-    classes = np.fromiter(observed.values(), dtype=np.float64, count=len(observed))
-    if not np.all(np.equal(np.mod(classes, 1), 0)) or classes.min() < 0:
-        raise InputError(f"observed classes must be integers >= 0, got {classes[:5].tolist()}")
-    classes = classes.astype(np.int64)
+    seen = np.fromiter(observed.values(), dtype=np.float64, count=len(observed))
+    if not np.all(np.equal(np.mod(seen, 1), 0)) or seen.min() < 0:
+        raise InputError(f"observed classes must be integers >= 0, got {seen[:5].tolist()}")
+    classes = seen.astype(np.int64)
     if n_classes is not None and classes.max() >= n_classes:
         raise InputError(f"observed class {int(classes.max())} is outside 0..{n_classes - 1}")
     if not inside[plots].all():
@@ -143,7 +143,7 @@ def nearest_neighbour_map(grid: FieldGrid, observed: Mapping[int, int],
     inside = _mask(grid, mask)
     plots, classes = _photos(grid, observed, inside, None)
     rows, cols = grid.shape
-    seen = np.full(grid.n_plots, -1, dtype=np.int64)
+    seen: NDArray[np.int64] = np.full(grid.n_plots, -1, dtype=np.int64)
     seen[plots] = classes
     seen = seen.reshape(rows, cols)
     taken = seen >= 0

@@ -123,6 +123,7 @@ class ClassRule:
         for i in range(self.n_classes):
             lo = c[i - 1] if i > 0 else self.lowest
             if i == self.n_classes - 1:
+                assert lo is not None  # the last class (i = len(c) >= 1) starts at a cut
                 out.append(f"{_fmt(lo)}+" if integral else f">= {_fmt(lo)}")
                 continue
             hi = c[i]

@@ -34,12 +34,12 @@ def compile_kernels() -> float:
         post = m1(grid, n_classes=k).posterior({0: 1, 20: 2})
         post = post.observe({40: 0}, local_half=3)
         expected_gain(post)
-    goals = list(range(1, 54, 3))
+    goals = tuple(range(1, 54, 3))
     for coverage in ("neighbours", "self"):
         for metric in ("manhattan", "euclidean"):
             plan(NavigationTask(grid, 0, goals, coverage=coverage, metric=metric, return_to=0))
     big = FieldGrid(10, 10)  # beyond the small-instance ordering engine
-    plan(NavigationTask(big, 0, list(range(1, 100)), coverage="self"))
+    plan(NavigationTask(big, 0, tuple(range(1, 100)), coverage="self"))
     _done = True
     seconds = time.perf_counter() - t0
     log.info("numeric kernels ready in %.2f s", seconds)

@@ -70,6 +70,7 @@ def fit_budget(task: NavigationTask, sites: Sites, solver: str = "auto", *, seed
     if _use(task, [s.plot for s in kept]) <= task.budget + 1e-9:
         return tuple(kept)
     dropped: list[Site] = []
+    assert task.values is not None  # NavigationTask sets the default
     values = dict(zip(task.goals, task.values, strict=True))
     g = task.grid
     worth = [_value(values, s) for s in kept]  # kept in step with ``kept``

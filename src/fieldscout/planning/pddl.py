@@ -28,6 +28,7 @@ def _cost(value: float, scale: int) -> int:
 def to_pddl(task: NavigationTask, *, cost_scale: int = 10, name: str = "fieldscout") -> tuple[str, str]:
     """Return ``(domain, problem)`` PDDL texts for ``task``."""
     grid = task.grid
+    assert task.cost_per_m is not None  # NavigationTask sets the default
     move = _cost(task.cost_per_m * grid.plot_size_m, cost_scale)
     observe = _cost(task.observe_cost, cost_scale)
     domain = f"""(define (domain {name}-navigation)

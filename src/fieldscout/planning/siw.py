@@ -67,6 +67,7 @@ def siw_plan(task: NavigationTask, *, iw_bound: int = 2, time_limit_s: float | N
         return build_plan(task, [], "siw", time.perf_counter() - t0)
     n = grid.n_plots
     goal_atom = {g: n + i for i, g in enumerate(task.goals)}
+    assert task.cost_per_m is not None  # NavigationTask sets the default
     move_cost = task.cost_per_m * grid.plot_size_m
     actions: list[tuple[str, int, list[tuple[int, bool]], float]] = []
     for a, b in grid.edges().tolist():

@@ -161,6 +161,7 @@ class NavigationTask:
 
     def cost_of(self, length_m: float, n_observations: int) -> float:
         """Planning cost of flying ``length_m`` and making ``n_observations``."""
+        assert self.cost_per_m is not None  # __post_init__ sets the default
         return self.cost_per_m * length_m + self.observe_cost * n_observations
 
     def budget_use(self, length_m: float, n_observations: int) -> float:
