@@ -204,7 +204,8 @@ def save_truth(truth: TruthFields, path: str | Path) -> Path:
     if p.suffix.lower() != ".npz":
         raise InputError(f"{p}: truth fields are saved as .npz (classes, mask, K, class rule, plot size, source); "
                          "name the output *.npz")
-    arrays: dict[str, np.ndarray] = {"classes": truth.classes, "mask": truth.mask,
+    # Any, not ndarray: numpy's stub would let ``**arrays`` fill savez_compressed's allow_pickle
+    arrays: dict[str, Any] = {"classes": truth.classes, "mask": truth.mask,
                                      "meta": np.array(json.dumps(truth.meta()))}
     if truth.values is not None:
         arrays["values"] = truth.values

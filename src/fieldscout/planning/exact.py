@@ -43,9 +43,10 @@ def cpsat_plan(task: NavigationTask, *, time_limit_s: float = 10.0, workers: int
     ret = (grid.distance_m(pts, task.return_to, task.metric) * task.cost_per_m
            if task.return_to is not None else np.zeros(len(nodes)))
     m = cp_model.CpModel()
-    arcs, cost = [], []
-    lit: dict[tuple[int, int], object] = {}
-    visit = [None] + [m.NewBoolVar(f"v{i}") for i in range(1, closing)]
+    arcs: list[tuple[int, int, cp_model.LiteralT]] = []
+    cost: list[tuple[float, cp_model.IntVar]] = []
+    lit: dict[tuple[int, int], cp_model.IntVar] = {}
+    visit = [m.new_bool_var(f"v{i}") for i in range(1, closing)]  # visit[i - 1]: node i is observed
     for i in range(n):
         for j in range(n):
             if i == j:
@@ -54,7 +55,7 @@ def cpsat_plan(task: NavigationTask, *, time_limit_s: float = 10.0, workers: int
                 continue  # the closing node leads back to the start only
             if j == 0 and i != closing:
                 continue
-            x = m.NewBoolVar(f"x{i}_{j}")
+            x = m.new_bool_var(f"x{i}_{j}")
             lit[i, j] = x
             arcs.append((i, j, x))
             if j == closing:
@@ -62,26 +63,26 @@ def cpsat_plan(task: NavigationTask, *, time_limit_s: float = 10.0, workers: int
             elif i != closing:
                 cost.append((d[i, j], x))
     for i in range(1, closing):
-        arcs.append((i, i, visit[i].Not()))
-    m.AddCircuit(arcs)
-    observe_start = m.NewBoolVar("observe_start")  # observing the start plot itself
+        arcs.append((i, i, visit[i - 1].Not()))
+    m.add_circuit(arcs)
+    observe_start = m.new_bool_var("observe_start")  # observing the start plot itself
     for g in task.goals:
-        options = [visit[1 + cand.index(c)] for c in task.candidates(g).tolist() if c in cand]
+        options = [visit[cand.index(c)] for c in task.candidates(g).tolist() if c in cand]
         if g in start_covers:
             options.append(observe_start)
-        m.AddBoolOr(options)
+        m.add_bool_or(options)
     terms = [round(c * _SCALE) * x for c, x in cost]
-    terms += [round(task.observe_cost * _SCALE) * v for v in visit[1:]]
+    terms += [round(task.observe_cost * _SCALE) * v for v in visit]
     terms.append(round(task.observe_cost * _SCALE) * observe_start)
-    m.Minimize(sum(terms))
+    m.minimize(sum(terms))
     if hint is not None:
         stops = [0, *[nodes.index(o) for o in hint.observations if o != task.start], closing]
         used = set(itertools.pairwise(stops)) | {(closing, 0)}
         for key, x in lit.items():
-            m.AddHint(x, key in used)
+            m.add_hint(x, key in used)
         for i in range(1, closing):
-            m.AddHint(visit[i], i in stops)
-        m.AddHint(observe_start, task.start in hint.observations)
+            m.add_hint(visit[i - 1], i in stops)
+        m.add_hint(observe_start, task.start in hint.observations)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit_s)
     solver.parameters.num_workers = int(workers)

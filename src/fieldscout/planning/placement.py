@@ -137,7 +137,7 @@ def placed_search(
         ox[i, : len(o)] = o[:, 0]
         oy[i, : len(o)] = o[:, 1]
     has_end = end_xy is not None
-    ex, ey = (float(end_xy[0]), float(end_xy[1])) if has_end else (0.0, 0.0)
+    ex, ey = (float(end_xy[0]), float(end_xy[1])) if end_xy is not None else (0.0, 0.0)
     arr = np.asarray(order, dtype=np.int64).copy()
     length, choice = _placed_search(arr, ox, oy, nopt, float(start_xy[0]), float(start_xy[1]), ex, ey,
                                     has_end, bool(euclidean), int(max_passes))

@@ -70,6 +70,7 @@ class Stops:
     def m(self) -> int:
         """Number of nodes, the start included."""
         arr = self.dist if self.dist is not None else self.xy
+        assert arr is not None  # __post_init__ checked that one of the two is given
         return int(arr.shape[0])
 
     @property
@@ -82,6 +83,7 @@ class Stops:
         """The distance matrix, computed from ``xy`` on first use when not given."""
         if self.dist is not None:
             return self.dist
+        assert self.xy is not None  # one of the two is given
         dx = np.abs(self.xy[:, None, 0] - self.xy[None, :, 0])
         dy = np.abs(self.xy[:, None, 1] - self.xy[None, :, 1])
         d = np.hypot(dx, dy) if self.metric == "euclidean" else dx + dy
@@ -97,6 +99,7 @@ class Stops:
             return 0.0
         if self.dist is not None:
             return float(self.dist[p[:-1], p[1:]].sum())
+        assert self.xy is not None  # one of the two is given
         d = np.abs(self.xy[p[:-1]] - self.xy[p[1:]])
         return float((np.hypot(d[:, 0], d[:, 1]) if self.metric == "euclidean" else d.sum(axis=1)).sum())
 
