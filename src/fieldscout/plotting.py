@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import cast
 
 import matplotlib
 import numpy as np
@@ -38,7 +39,8 @@ _CLASS_COLOURS = ["#f7fcb9", "#addd8e", "#41ab5d", "#005a32", "#00331c", "#001a0
 
 
 def _class_cmap(k: int) -> tuple[ListedColormap, BoundaryNorm]:
-    colours = _CLASS_COLOURS[:k] if k <= len(_CLASS_COLOURS) else matplotlib.colormaps["viridis"].resampled(k).colors
+    colours = (_CLASS_COLOURS[:k] if k <= len(_CLASS_COLOURS)
+               else cast(ListedColormap, matplotlib.colormaps["viridis"]).resampled(k).colors)
     return ListedColormap(colours), BoundaryNorm(np.arange(k + 1) - 0.5, k)
 
 

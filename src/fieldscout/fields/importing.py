@@ -50,12 +50,12 @@ def _numbers(t: Table, name: str, entries: NDArray[np.str_], na: Collection[str]
     try:
         out[todo] = text.astype(np.float64)
     except ValueError:
-        for i in np.flatnonzero(todo):
+        for j in np.flatnonzero(todo):
             try:
-                float(str(s[i]).replace(",", ".") if t.delimiter != "," else s[i])
+                float(str(s[j]).replace(",", ".") if t.delimiter != "," else s[j])
             except ValueError:
                 hint = " (map categories with --map TEXT=NUMBER)" if what == "value" else ""
-                raise InputError(f"{t.path}: line {t.lines[i]}: {what} column {name!r} holds {str(s[i])!r}, "
+                raise InputError(f"{t.path}: line {t.lines[j]}: {what} column {name!r} holds {str(s[j])!r}, "
                                  f"not a number or NA{hint}") from None
     bad = np.isinf(out)
     if bad.any():

@@ -19,6 +19,8 @@ the same path on any machine.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -418,7 +420,7 @@ def knn_ils(stops: Stops, *, seed: int = 0, initial: list[int] | None = None, ki
 
 
 def knn_ils_order(stops: Stops, *, seed: int = 0, initial: list[int] | None = None,
-                  kicks: int | None = None, **options: object) -> list[int]:
+                  kicks: int | None = None, **options: Any) -> list[int]:
     """The path of :func:`knn_ils` (its ordering-engine face, in
     :data:`~fieldscout.planning.ordering.ORDERINGS`)."""
     return knn_ils(stops, seed=seed, initial=initial, kicks=kicks, **options)[0]
