@@ -221,14 +221,16 @@ def placed_ils_search(task: NavigationTask, sites: Sites, *, seed: int = 0, kick
     if not sites:
         return tuple(sites)
     stops = _stops(task, [s.plot for s in sites], coordinates=True)
+    assert stops.xy is not None  # coordinates=True
     options = [stops.xy[:1], *_option_centres(task, sites)]
     choice = [0, *(int(np.searchsorted(s.options, s.plot)) for s in sites)]
     if len(stops.xy) > len(sites) + 1:  # the return plot, fixed
         options.append(stops.xy[-1:])
         choice.append(0)
-    path, choice = knn_ils(stops, seed=seed, kicks=kicks, options=options, choice=choice,
+    path, chosen = knn_ils(stops, seed=seed, kicks=kicks, options=options, choice=choice,
                            initial=_as_path(stops, len(sites)) if from_order else None)
-    return merge_coincident(task, tuple(sites[i - 1].at(sites[i - 1].options[choice[i]])
+    assert chosen is not None  # knn_ils returns the choices when it is given options
+    return merge_coincident(task, tuple(sites[i - 1].at(sites[i - 1].options[chosen[i]])
                                         for i in path if 1 <= i <= len(sites)))
 
 
@@ -275,11 +277,11 @@ def place_sites(task: NavigationTask, sites: Sites) -> Sites:
     if task.return_to is not None:
         prev_cost = prev_cost + g.distance_m(prev_plots, task.return_to, task.metric)
     k = int(np.argmin(prev_cost))
-    placed = [None] * len(sites)
+    placed: list[Site] = []  # from the last site back
     for i in range(len(sites) - 1, -1, -1):
-        placed[i] = sites[i].at(sites[i].options[k])
+        placed.append(sites[i].at(sites[i].options[k]))
         k = int(back[i][k])
-    return merge_coincident(task, tuple(placed))
+    return merge_coincident(task, tuple(reversed(placed)))
 
 
 # ------------------------------------------------------------------------------------ prune
