@@ -48,7 +48,8 @@ class PhotoValueWindows:
     def offsets(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """Row and column offsets of the window cells, each of the window's shape."""
         hr, hc = self.half
-        return np.mgrid[-hr: hr + 1, -hc: hc + 1]
+        dr, dc = np.mgrid[-hr: hr + 1, -hc: hc + 1]
+        return dr, dc
 
 
 def photo_value_windows(

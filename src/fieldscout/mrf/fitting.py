@@ -159,7 +159,7 @@ class MRFParameters:
                     model.log_across, bo * f, rtol=0, atol=1e-12):
                 bt = float(model.params.get("beta_t", model.params.get("beta", bt)))
                 bo = float(model.params.get("beta_o", model.params.get("beta", bo)))
-                return cls(tuple(float(v) for v in u[0]), bt, bo, form)  # type: ignore[arg-type]
+                return cls(tuple(float(v) for v in u[0]), bt, bo, form)
         raise InputError(f"model {model.name!r} is not of the parametric family (linear or Potts pairs)")
 
     # natural coordinates theta = (u_1..u_{K-1}, beta_t, beta_o), optimisation z = (u, log beta)
@@ -659,7 +659,8 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
         if known == 0:
             aligned0[g], clamped1[g], free1[g] = clamped0[g], clamped0[g], clamped0[g]
             free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, side)[0]
-        if known == 0 or not np.array_equal(u1, previous.u1):  # the free model with u1 is photo-free
+        # the free model with u1 is photo-free (known > 0: previous is set)
+        if known == 0 or (previous is not None and not np.array_equal(u1, previous.u1)):
             free1_log_z[g] = _bethe_side(layout, u1, none, free1[g], log_t, log_o, side)[0]
         excess = (_bethe_side(layout, u1, evidence, clamped1[g], log_t, log_o, side)[0] - free1_log_z[g]
                   - c0 + free_log_z[g])
@@ -923,6 +924,7 @@ def fit_parameters(
         fresh = f is None or c is None
         if fresh:
             f, c = np.full(shape, 1.0 / k), np.full(shape, 1.0 / k)
+        assert f is not None and c is not None
         return _Bethe(layout, _Side(_Evidence.none(layout), f, bp_tol, bp_max_iters),
                       _Side(evidence, c, bp_tol, bp_max_iters), prior, align_free=fresh)
 
@@ -1005,9 +1007,9 @@ def fit_parameters(
     sides = (bethe.free, bethe.clamped, ref.free, ref.clamped, grid_side)
     converged = converged and all(side.converged for side in sides)
     sweeps = sum(side.sweeps for side in sides)
+    ref_unary, ref_hessian = (np.concatenate([[0.0], z_ref_fit]), h_u) if method == "predictive" else (empty, empty)
     state = _FitState(grid_state, bethe.free.msgs, bethe.clamped.msgs, ref.free.msgs, ref.clamped.msgs,
-                      *(np.concatenate([[0.0], z_ref_fit]), h_u) if method == "predictive" else (empty, empty),
-                      h_fit, fit_unary)
+                      ref_unary, ref_hessian, h_fit, fit_unary)
     for a in (*dataclasses.astuple(grid_state)[2:], *dataclasses.astuple(state)[1:]):
         a.setflags(write=False)
     log.info("fit (%s): %d photos, %d Newton steps, %d BP sweeps -> beta_t %.3g beta_o %.3g", method,

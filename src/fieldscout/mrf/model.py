@@ -37,7 +37,7 @@ __all__ = ["PAIR_FORMS", "PairForm", "PairwiseMRF", "from_potentials", "m1", "m2
 
 #: The pair forms of the parametric family (see :func:`pair_feature`).
 PairForm = Literal["linear", "potts"]
-PAIR_FORMS: tuple[str, ...] = ("linear", "potts")
+PAIR_FORMS: tuple[PairForm, ...] = ("linear", "potts")
 
 
 def _readonly(a: NDArray) -> NDArray:
