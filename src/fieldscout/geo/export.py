@@ -82,7 +82,7 @@ def class_labels(n_classes: int) -> list[str]:
     return [f"class {k + 1}" for k in range(n_classes)]
 
 
-def _class_rgba(n_classes: int) -> list[tuple[int, int, int, int]]:
+def _class_rgba(n_classes: int) -> list[tuple[int, ...]]:
     from matplotlib import colormaps
     from matplotlib.colors import to_rgba
 

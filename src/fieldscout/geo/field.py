@@ -19,6 +19,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -26,6 +27,9 @@ from numpy.typing import ArrayLike, NDArray
 from .._io import read_text
 from ..errors import InputError
 from ..grid import FieldGrid
+
+if TYPE_CHECKING:
+    from shapely.geometry.base import BaseGeometry
 
 __all__ = ["BOUNDARY_FORMATS", "GeoField", "geodesic_m", "load_field", "read_boundary", "utm_epsg"]
 
@@ -328,8 +332,8 @@ class GeoField:
     epsg: int
     origin: tuple[float, float]
     theta: float
-    boundary_lonlat: object
-    boundary_utm: object
+    boundary_lonlat: BaseGeometry
+    boundary_utm: BaseGeometry
     source: str = ""
     source_crs: str = "EPSG:4326"
 
@@ -345,7 +349,7 @@ class GeoField:
         eu, ev = self.axes
         return np.asarray(self.origin) + np.multiply.outer(u, eu) + np.multiply.outer(v, ev)
 
-    def centres_utm(self, plots: NDArray | None = None) -> NDArray:
+    def centres_utm(self, plots: ArrayLike | None = None) -> NDArray:
         """UTM (E, N) of plot centres, shape (n, 2)."""
         xy = self.grid.centres_m(plots)
         return self.local_to_utm(xy[:, 0], xy[:, 1])
@@ -358,7 +362,7 @@ class GeoField:
         lon, lat = t.transform(np.asarray(en)[:, 0], np.asarray(en)[:, 1])
         return np.stack([lon, lat], axis=1)
 
-    def centres_lonlat(self, plots: NDArray | None = None) -> NDArray:
+    def centres_lonlat(self, plots: ArrayLike | None = None) -> NDArray:
         return self.to_lonlat(self.centres_utm(plots))
 
     def plot_corners_utm(self) -> NDArray:
