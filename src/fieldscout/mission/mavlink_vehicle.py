@@ -567,10 +567,10 @@ class MavlinkVehicle(VehicleAccounts):
             if self._counted is None:
                 self._counted = (lat, lon)
             else:
-                d = float(geodesic_m(self._counted[0], self._counted[1], lat, lon))
-                if d >= 0.5:  # hovering GPS jitter is not flight
-                    self._distance += d
-                    self._energy += self.cost_model.energy_per_m_j * d
+                metres = float(geodesic_m(self._counted[0], self._counted[1], lat, lon))
+                if metres >= 0.5:  # hovering GPS jitter is not flight
+                    self._distance += metres
+                    self._energy += self.cost_model.energy_per_m_j * metres
                     self._counted = (lat, lon)
         u = self._upload
         if u is None or not u.live:
@@ -956,6 +956,7 @@ class MavlinkVehicle(VehicleAccounts):
             reached = seq in u.reached
             past = u.current > seq
             if held and (reached or past):
+                assert d is not None  # held
                 lat, lon, t_ms = d[4]
                 self.arrivals.append(Arrival(plot, seq, lat, lon, t_ms, float(d[3]), d[2] / 1000.0,
                                              "reached" if reached else "current"))
