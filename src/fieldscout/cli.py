@@ -217,7 +217,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
         raise InputError(f"--index {args.index} is outside 0..{len(fields) - 1} for {args.fields}")
     field = fields[args.index]
     k = args.classes
-    grid = FieldGrid(*field.shape, args.plot_size)
+    rows, cols = field.shape
+    grid = FieldGrid(rows, cols, args.plot_size)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_class_map(field, grid, k, out, title=f"{Path(args.fields).name} [{args.index}]")

@@ -151,7 +151,8 @@ def run_one(spec: MissionSpec) -> dict[str, Any]:
     name, options = parse_strategy_spec(spec.strategy)
     classes = np.asarray(spec.truth)
     inside = classes >= 0
-    grid = FieldGrid(*classes.shape, spec.plot_size)
+    rows, cols = classes.shape
+    grid = FieldGrid(rows, cols, spec.plot_size)
     model = MODELS[spec.model](grid, n_classes=spec.n_classes, mask=None if inside.all() else inside.ravel())
     truth = np.where(inside, classes, 0).astype(np.int64)  # plots outside are never flown nor scored
     sensor = (NoisySensor.symmetric(truth, spec.n_classes, spec.noise, seed=spec.seed) if spec.noise else None)

@@ -426,7 +426,8 @@ def _figure_path(records: Sequence[dict[str, Any]], path: Path, fields: Mapping[
                   if f.field_set == rec["field_set"] and f.index == rec["field"]), None)
     if truth is None:
         return None
-    grid = FieldGrid(*truth.classes.shape, plot_size)
+    rows, cols = truth.classes.shape
+    grid = FieldGrid(rows, cols, plot_size)
     s = rec["summary"]
     return plot_path(np.where(truth.mask, truth.classes, 0), grid, truth.n_classes, rec["launch_plot"], rec["path"],
                      path, f"{pick} on {rec['field_set']}[{rec['field']}] ({rec['model'].upper()} prior): "

@@ -1,6 +1,8 @@
 """The knowledge model: pairwise MRF priors, Gibbs sampling, loopy BP posteriors, exact oracle,
 and learning the prior's parameters from photos or a full map."""
 
+from collections.abc import Callable
+
 from .belief_propagation import BPOptions, Posterior, infer, pair_beliefs, pairwise_beliefs
 from .exact import exact_marginals
 from .fitting import (
@@ -44,4 +46,4 @@ __all__ = [
 ]
 
 #: Named models for the command line and campaigns.
-MODELS = {"m1": m1, "m2": m2}
+MODELS: dict[str, Callable[..., PairwiseMRF]] = {"m1": m1, "m2": m2}
