@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -106,7 +107,13 @@ class CostModel:
     def planning_cost_per_m_for(self, grid: FieldGrid) -> float:
         return 1.0 / grid.plot_size_m if self.planning_cost_per_m is None else self.planning_cost_per_m
 
-    def budget_use(self, metres: float, observations: int) -> float:
+    @overload
+    def budget_use(self, metres: float, observations: int) -> float: ...
+    @overload
+    def budget_use(self, metres: NDArray[np.float64],
+                   observations: int | NDArray[np.integer]) -> NDArray[np.floating]: ...
+    def budget_use(self, metres: float | NDArray[np.float64],
+                   observations: int | NDArray[np.integer]) -> float | NDArray[np.floating]:
         return self.budget_per_m * metres + self.budget_per_observation * observations
 
     def energy(self, metres: float, observations: int) -> float:

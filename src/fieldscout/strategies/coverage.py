@@ -371,7 +371,7 @@ def _set_values(starts, members, plots, value, valid, side, now, sectors):
     return out
 
 
-def objective_values(values: CoverageValues, photo_sets: Sequence[Sequence[int]],
+def objective_values(values: CoverageValues, photo_sets: Sequence[ArrayLike],
                      objective: Objective = "sectors") -> NDArray[np.float64]:
     """The approximate expected number of correctly mapped plots after each photo set
     (plots that are not candidates count for nothing)."""

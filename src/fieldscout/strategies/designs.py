@@ -60,7 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..costs import CostModel
 from ..errors import InputError
-from ..grid import FieldGrid
+from ..grid import FieldGrid, Metric
 from ..mrf.model import PairwiseMRF
 from ..planning import NavigationTask
 from .coverage import objective_values
@@ -315,7 +315,7 @@ def candidate_designs(grid: FieldGrid, mask: ArrayLike | None = None, *,
 
 
 # ------------------------------------------------------------------------------- flight order
-def _serpentine(lines: Sequence[NDArray[np.int64]], grid: FieldGrid, start: int, metric: str,
+def _serpentine(lines: Sequence[NDArray[np.int64]], grid: FieldGrid, start: int, metric: Metric,
                 first_forward: bool | None = None) -> NDArray[np.int64]:
     """Lines flown in the given sequence, alternating direction; the first line from its end
     nearest ``start`` (or forward when ``first_forward``)."""
@@ -330,7 +330,7 @@ def _serpentine(lines: Sequence[NDArray[np.int64]], grid: FieldGrid, start: int,
 
 
 def flight_order(design: Design, grid: FieldGrid, start: int, order: Order = "serpentine",
-                 metric: str = "manhattan") -> NDArray[np.int64]:
+                 metric: Metric = "manhattan") -> NDArray[np.int64]:
     """The design's plots in flight order from ``start``.
 
     ``"serpentine"``: line after line from the line nearest ``start``, alternating direction,
@@ -605,7 +605,7 @@ def design_ces(model: PairwiseMRF, plots: Sequence[int], truths: ArrayLike, *,
     return (maps[:, keep] == t[:, keep]).mean(axis=1)
 
 
-def design_scores(model: PairwiseMRF, plots: Sequence[int], truths: ArrayLike, **bp_options: Any,
+def design_scores(model: PairwiseMRF, plots: ArrayLike, truths: ArrayLike, **bp_options: Any,
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per field of ``truths``: the expected CES of the MPM map given the true classes of
     ``plots``, and its CES.
@@ -956,7 +956,7 @@ def best_design(
 _ORDERS_CACHE: OrderedDict[tuple, tuple[list[Design], list[NDArray[np.int64]]]] = OrderedDict()
 
 
-def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metric: str,
+def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metric: Metric,
                       ) -> tuple[list[Design], list[NDArray[np.int64]]]:
     """The catalogue and each design's flight orders (``ORDERS`` per design, design-major),
     cached: they depend on the start plot but not on the budget."""
