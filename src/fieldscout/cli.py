@@ -735,12 +735,12 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
             if not eq or not text.strip():
                 raise InputError(f"--map takes TEXT=NUMBER[,TEXT=NUMBER...], got {item!r}")
             value_map[text.strip()] = np.nan if number.strip().upper() == "NA" else numbers(number, "--map")[0]
-    cell = None
+    cell: float | tuple[float, ...] | None = None
     if args.cell is not None:
-        cell = numbers(args.cell, "--cell")
-        if len(cell) not in (1, 2):
+        sizes = numbers(args.cell, "--cell")
+        if len(sizes) not in (1, 2):
             raise InputError(f"--cell takes one size or two (along x, along y), got {args.cell!r}")
-        cell = cell[0] if len(cell) == 1 else tuple(cell)
+        cell = sizes[0] if len(sizes) == 1 else tuple(sizes)
     options = {
         "row_col": (args.row, args.col), "value": args.value, "classes": args.classes,
         "thresholds": numbers(args.thresholds, "--thresholds") if args.thresholds else None,
@@ -757,9 +757,10 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
         if args.table is not None:
             raise InputError("give a table or --builtin, not both")
         # only what was given on the command line replaces the documented settings
-        defaults = {"row_col": ("row", "col"), "value": "count", "classes": None, "thresholds": None,
-                    "rule": "auto", "delimiter": None, "where": {}, "value_map": {}, "na_values": (), "xy": None,
-                    "cell": None, "combine": None, "plot_width_m": None, "plot_length_m": None, "source": None}
+        defaults: dict[str, Any] = {
+            "row_col": ("row", "col"), "value": "count", "classes": None, "thresholds": None,
+            "rule": "auto", "delimiter": None, "where": {}, "value_map": {}, "na_values": (), "xy": None,
+            "cell": None, "combine": None, "plot_width_m": None, "plot_length_m": None, "source": None}
         given = {k: v for k, v in options.items() if v != defaults[k]}
         truth = builtin(args.builtin, **given)
     else:

@@ -90,9 +90,9 @@ def _over_units(items: Sequence[tuple[Any, Mapping[str, Any]]], keys: Sequence[s
     for unit, vals in items:
         per_unit[unit].append(vals)
     means: dict[str, list[float | None]] = {k: [] for k in keys}
-    for vals in per_unit.values():
+    for unit_vals in per_unit.values():
         for k in keys:
-            m, _ = _mean_se([v[k] for v in vals])
+            m, _ = _mean_se([v[k] for v in unit_vals])
             means[k].append(m)
     return len(per_unit), {k: _mean_se(means[k]) for k in keys}
 

@@ -116,6 +116,7 @@ class Replanning(StrategyBase):
             gains = self.tracker_.full(view.posterior)
             self.stale_ = False
         else:
+            assert self.tracker_.gains is not None  # stale_ until the first full map
             gains = self.tracker_.gains
         goals, values = self._goals(view, gains)
         if not goals and self.tracker_.computations and not self.tracker_.is_for(view.posterior):

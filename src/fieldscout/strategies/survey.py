@@ -208,6 +208,7 @@ def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tupl
     fields = _sampled_fields(model, _model_key(model), samples, 0)
     values: CoverageValues | None = None
     options: list[tuple[float, str | None, str | None, tuple[int, ...], tuple[int, ...]]] = []
+    objective: str | None  # a coverage objective (None: the design alone), as in ``options``
     for share in sorted(set(shares), reverse=True):
         design_name: str | None = None
         committed: tuple[int, ...] = ()

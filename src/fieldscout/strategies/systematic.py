@@ -33,7 +33,7 @@ def lattice_plots(rows: int, cols: int, design: str, start_row: int = 0) -> list
     row_ids = list(range(0, rows, dr))
     if abs(start_row - row_ids[-1]) < abs(start_row - row_ids[0]):
         row_ids = row_ids[::-1]
-    out = []
+    out: list[int] = []
     for k, r in enumerate(row_ids):
         shift = dc // 2 if stagger and (r // dr) % 2 else 0
         cs = list(range(shift, cols, dc))
