@@ -253,7 +253,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
         raise InputError(f"--index {args.index} is outside 0..{len(fields) - 1} for {args.fields}")
     field = fields[args.index]
     k = args.classes
-    grid = FieldGrid(*field.shape, args.plot_size, args.plot_length)
+    rows, cols = field.shape
+    grid = FieldGrid(rows, cols, args.plot_size, args.plot_length)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_class_map(field, grid, k, out, title=f"{Path(args.fields).name} [{args.index}]")
@@ -797,12 +798,12 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
             if not eq or not text.strip():
                 raise InputError(f"--map takes TEXT=NUMBER[,TEXT=NUMBER...], got {item!r}")
             value_map[text.strip()] = np.nan if number.strip().upper() == "NA" else numbers(number, "--map")[0]
-    cell = None
+    cell: float | tuple[float, ...] | None = None
     if args.cell is not None:
-        cell = numbers(args.cell, "--cell")
-        if len(cell) not in (1, 2):
+        sizes = numbers(args.cell, "--cell")
+        if len(sizes) not in (1, 2):
             raise InputError(f"--cell takes one size or two (along x, along y), got {args.cell!r}")
-        cell = cell[0] if len(cell) == 1 else tuple(cell)
+        cell = sizes[0] if len(sizes) == 1 else tuple(sizes)
     options = {
         "row_col": (args.row, args.col), "value": args.value, "classes": args.classes,
         "thresholds": numbers(args.thresholds, "--thresholds") if args.thresholds else None,
@@ -819,9 +820,10 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
         if args.table is not None:
             raise InputError("give a table or --builtin, not both")
         # only what was given on the command line replaces the documented settings
-        defaults = {"row_col": ("row", "col"), "value": "count", "classes": None, "thresholds": None,
-                    "rule": "auto", "delimiter": None, "where": {}, "value_map": {}, "na_values": (), "xy": None,
-                    "cell": None, "combine": None, "plot_width_m": None, "plot_length_m": None, "source": None}
+        defaults: dict[str, Any] = {
+            "row_col": ("row", "col"), "value": "count", "classes": None, "thresholds": None,
+            "rule": "auto", "delimiter": None, "where": {}, "value_map": {}, "na_values": (), "xy": None,
+            "cell": None, "combine": None, "plot_width_m": None, "plot_length_m": None, "source": None}
         given = {k: v for k, v in options.items() if v != defaults[k]}
         truth = builtin(args.builtin, **given)
     else:

@@ -20,7 +20,7 @@ each axis; the plot graph (neighbours, edges, windows in plots) does not depend 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,6 +37,19 @@ def _size(value: object, name: str) -> float:
             or not np.isfinite(value) or value <= 0:
         raise InputError(f"FieldGrid {name} must be a positive number, got {value!r}")
     return float(value)
+
+if TYPE_CHECKING:
+
+    class _LengthField:
+        """How type checkers see :attr:`FieldGrid.plot_length_m` (nothing of it exists at run time):
+        the constructor takes a number or ``None`` (square plots); reading it always gives a number."""
+
+        @overload
+        def __get__(self, obj: None, owner: type) -> _LengthField: ...
+        @overload
+        def __get__(self, obj: object, owner: type) -> float: ...
+        def __get__(self, obj: object, owner: type) -> float | _LengthField: ...
+        def __set__(self, obj: object, value: float | None) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -67,7 +80,10 @@ class FieldGrid:
     rows: int
     cols: int
     plot_size_m: float = 3.0
-    plot_length_m: float = None  # type: ignore[assignment]  # None: square, set to plot_size_m
+    if TYPE_CHECKING:
+        plot_length_m: _LengthField = _LengthField()
+    else:
+        plot_length_m: float | None = None  # None: square, set to plot_size_m in __post_init__
 
     def __post_init__(self) -> None:
         for name in ("rows", "cols"):
@@ -131,6 +147,10 @@ class FieldGrid:
             )
         return arr
 
+    @overload
+    def index(self, row: int, col: int) -> int: ...
+    @overload
+    def index(self, row: ArrayLike, col: ArrayLike) -> int | NDArray[np.int64]: ...
     def index(self, row: ArrayLike, col: ArrayLike) -> int | NDArray[np.int64]:
         """Flat index of the plot at ``(row, col)``; arrays give arrays."""
         r = np.asarray(row, dtype=np.int64)
@@ -142,6 +162,10 @@ class FieldGrid:
         out = r * self.cols + c
         return int(out) if out.ndim == 0 else out
 
+    @overload
+    def rowcol(self, plot: int) -> tuple[int, int]: ...
+    @overload
+    def rowcol(self, plot: ArrayLike) -> tuple[int, int] | tuple[NDArray, NDArray]: ...
     def rowcol(self, plot: ArrayLike) -> tuple[int, int] | tuple[NDArray, NDArray]:
         """``(row, col)`` of a flat index; arrays give a pair of arrays."""
         p = self.check_plots(plot)

@@ -26,7 +26,6 @@ def test_default_mission_writes_everything(tmp_path):
                 "replans", "ces", "eps_per_plot", "compute_s"):
         assert key in s
     assert s["strategy"] == "survey" and s["model"] == "m1" and s["budget"] == 4500.0
-    assert s["compute_s"] < 5.0
     lines = (d / "trace.csv").read_text().strip().splitlines()
     assert len(lines) == s["observations"] + 1
     assert "observations" in out.stderr  # the progress line

@@ -90,9 +90,9 @@ def _over_units(items: Sequence[tuple[Any, Mapping[str, Any]]], keys: Sequence[s
     for unit, vals in items:
         per_unit[unit].append(vals)
     means: dict[str, list[float | None]] = {k: [] for k in keys}
-    for vals in per_unit.values():
+    for unit_vals in per_unit.values():
         for k in keys:
-            m, _ = _mean_se([v[k] for v in vals])
+            m, _ = _mean_se([v[k] for v in unit_vals])
             means[k].append(m)
     return len(per_unit), {k: _mean_se(means[k]) for k in keys}
 
@@ -428,7 +428,8 @@ def _figure_path(records: Sequence[dict[str, Any]], path: Path, fields: Mapping[
     if truth is None:
         return None
     s = rec["summary"]  # the plot size the mission flew (records before it was kept: plot_size)
-    grid = FieldGrid(*truth.classes.shape, s.get("plot_width_m", plot_size), s.get("plot_length_m"))
+    rows, cols = truth.classes.shape
+    grid = FieldGrid(rows, cols, s.get("plot_width_m", plot_size), s.get("plot_length_m"))
     return plot_path(np.where(truth.mask, truth.classes, 0), grid, truth.n_classes, rec["launch_plot"], rec["path"],
                      path, f"{pick} on {rec['field_set']}[{rec['field']}] ({rec['model'].upper()} prior): "
                      f"{s['observations']} observations, {s['distance_m']:.0f} m",
