@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -68,7 +69,8 @@ class CostModel:
     metric : {"manhattan", "euclidean"}
         How the UAV moves between plots.
     planning_cost_per_m : float or None
-        Planner's cost per metre; ``None`` = one unit per plot side (a grid move).
+        Planner's cost per metre; ``None`` = one unit per plot side (a grid move; on rectangular
+        plots, per the shorter side: a move along the longer one costs length / width units).
     planning_observe_cost : float
         Planner's cost of one observation, same units.
     budget_per_m, budget_per_observation : float
@@ -104,9 +106,15 @@ class CostModel:
             object.__setattr__(self, name, float(v))
 
     def planning_cost_per_m_for(self, grid: FieldGrid) -> float:
-        return 1.0 / grid.plot_size_m if self.planning_cost_per_m is None else self.planning_cost_per_m
+        return 1.0 / grid.shortest_side_m if self.planning_cost_per_m is None else self.planning_cost_per_m
 
-    def budget_use(self, metres: float, observations: int) -> float:
+    @overload
+    def budget_use(self, metres: float, observations: int) -> float: ...
+    @overload
+    def budget_use(self, metres: NDArray[np.float64],
+                   observations: int | NDArray[np.integer]) -> NDArray[np.floating]: ...
+    def budget_use(self, metres: float | NDArray[np.float64],
+                   observations: int | NDArray[np.integer]) -> float | NDArray[np.floating]:
         return self.budget_per_m * metres + self.budget_per_observation * observations
 
     def energy(self, metres: float, observations: int) -> float:

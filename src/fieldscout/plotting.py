@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import cast
 
 import matplotlib
 import numpy as np
@@ -38,12 +39,13 @@ _CLASS_COLOURS = ["#f7fcb9", "#addd8e", "#41ab5d", "#005a32", "#00331c", "#001a0
 
 
 def _class_cmap(k: int) -> tuple[ListedColormap, BoundaryNorm]:
-    colours = _CLASS_COLOURS[:k] if k <= len(_CLASS_COLOURS) else matplotlib.colormaps["viridis"].resampled(k).colors
+    colours = (_CLASS_COLOURS[:k] if k <= len(_CLASS_COLOURS)
+               else cast(ListedColormap, matplotlib.colormaps["viridis"]).resampled(k).colors)
     return ListedColormap(colours), BoundaryNorm(np.arange(k + 1) - 0.5, k)
 
 
 def _extent(grid: FieldGrid) -> list[float]:
-    return [0, grid.cols * grid.plot_size_m, grid.rows * grid.plot_size_m, 0]
+    return [0, grid.cols * grid.plot_length_m, grid.rows * grid.plot_width_m, 0]  # true aspect on any plots
 
 
 def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int, mask: ArrayLike | None = None):

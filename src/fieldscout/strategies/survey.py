@@ -38,12 +38,14 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..grid import FieldGrid
 from ..quality import influence_extent
 from ..validation import check_integer, check_number
 from .base import MissionView, StrategyBase
 from .coverage import (
     LARGE_FIELD_PLOTS,
     OBJECTIVES,
+    REUSE_TOL,
     CoverageValues,
     RoutePlan,
     plan_coverage,
@@ -60,7 +62,7 @@ from .designs import (
     ranking_draws,
 )
 
-__all__ = ["Survey", "SurveyChoice", "compile_survey_kernels"]
+__all__ = ["Survey", "SurveyChoice", "compile_large_field_kernels"]
 
 log = logging.getLogger(__name__)
 
@@ -292,27 +294,13 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     return choice, values
 
 
-def compile_survey_kernels() -> None:
-    """Run the survey's compiled kernels once on a tiny field, so that numba compiles them (or
-    loads them from its cache) before a mission's clock starts (see
-    :func:`fieldscout.mission.warmup.compile_kernels`)."""
-    from ..costs import energy_cost_model
-    from ..grid import FieldGrid
-    from ..mrf.clamped import drawn_utilities
+def compile_large_field_kernels() -> None:
+    """Run the kernels only a large field uses (shared windows, drawn utilities) once on a tiny
+    field, so that numba compiles them (or loads them from its cache) before a mission's clock
+    starts (see :func:`fieldscout.mission.warmup.compile_kernels`, which flies the rest)."""
+    from ..mrf.clamped import drawn_utilities, photo_value_windows
     from ..mrf.model import m1
-    from .coverage import REUSE_TOL, objective_values
-    from .designs import _dominated, candidate_designs, fit_to_budget
 
-    grid = FieldGrid(6, 9)
-    cm = energy_cost_model()
-    post = m1(grid).posterior({0: 1})
-    values = CoverageValues.from_posterior(post, (2, 2), reuse_tol=REUSE_TOL)
-    values = values.updated(post, post.observe({30: 2}, local_half=3), (2, 2), reuse_tol=REUSE_TOL)
-    for objective in OBJECTIVES:
-        plan_coverage(values, grid, cm, budget=8000.0, start=53, launch=45, slots=4,
-                      objective=objective)  # type: ignore[arg-type]
-        objective_values(values, [[1, 2], [3]], objective)  # type: ignore[arg-type]
-    drawn_utilities(post, [[5, 7]], np.full((1, grid.n_plots), 0.5))
-    fit_to_budget(candidate_designs(grid)[0], cm, 8000.0, 53, 45, 10, grid)
-    _dominated(np.array([1, 2, 1], dtype=np.int64), np.array([0, 2, 3], dtype=np.int64), grid.n_plots,
-               np.zeros(2, dtype=np.bool_))
+    post = m1(FieldGrid(6, 9)).posterior({0: 1})
+    photo_value_windows(post, [10, 11, 30], (2, 2), reuse_tol=REUSE_TOL)
+    drawn_utilities(post, [[5, 7]], np.full((1, post.grid.n_plots), 0.5))
