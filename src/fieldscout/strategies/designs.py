@@ -53,9 +53,11 @@ after the other, each drawn from the prior's beliefs given the classes drawn bef
 BP rerun from the plot: the cost is the design's photos, not the field), with the same uniforms
 for every design, and the utility of the beliefs at the end divided by N is the draw's
 expected CES. On 40 x 50 M1 / M2 fields its design means correlate at 0.9999 with the sampled-
-field scores (32 draws, 12 designs; within 0.003). The screen's coverage values are computed
-for the fitted designs' plots only, windows with the same inputs sharing one run. The realised
-CES of the ranking (``ChosenDesign.realised_ces``) is then NaN: no whole field is drawn.
+field scores (32 draws, 12 designs; within 0.003). A draw of a large field averages over many
+photos, so fewer draws and finalists do (at least :data:`MIN_DRAWS` and :data:`MIN_FINALISTS`).
+The screen's coverage values are computed for the fitted designs' plots only, windows with the
+same inputs sharing one run. The realised CES of the ranking (``ChosenDesign.realised_ces``) is
+then NaN: no whole field is drawn.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
 
 from ..costs import CostModel
@@ -85,6 +87,8 @@ from .coverage import LARGE_FIELD_PLOTS, objective_values
 __all__ = [
     "COARSE_ABOVE_PLOTS",
     "DRAWN_ABOVE_PLOTS",
+    "MIN_DRAWS",
+    "MIN_FINALISTS",
     "RANKING_SEED_SALT",
     "RULES",
     "TODAY_LATTICES",
@@ -138,6 +142,11 @@ COARSE_ABOVE_PLOTS = 2500
 SAMPLE_PLOTS = 500
 #: Above this many plots designs are ranked by :func:`drawn_scores` (no whole fields sampled).
 DRAWN_ABOVE_PLOTS = LARGE_FIELD_PLOTS
+#: Draws (and finalists) of a ranking by :func:`drawn_scores` at the least: on a 333 x 333 field
+#: the standard error of a design's expected CES over 4 draws is 2e-5 to 4e-5, and the best
+#: 5 designs of the screen lie within 1e-4 of each other (60 / 180 kJ, 1500 m).
+MIN_DRAWS = 2
+MIN_FINALISTS = 4
 #: Along-line steps of the full catalogue (every plot .. every 6th plot of a line).
 MAX_STEP = 6
 #: Slack of every budget comparison, as in the mission (``MissionView.affordable_mask``).
@@ -435,64 +444,105 @@ def _fly(seq: NDArray[np.int64], grid: FieldGrid, cm: CostModel, budget: float, 
     photos)``, distance accumulated leg by leg, ``need = per_m * leg + per_photo (+ per_m *
     return)``, 1e-9 slack), so a mission flying the result flies every plot of it.
     """
+    seq = np.ascontiguousarray(seq, dtype=np.int64)
+    return _fly_many(seq, np.array([0, seq.size], dtype=np.int64), grid, cm, budget, start, launch,
+                     max_observations, fill=fill, legs_m=legs_m)[0]
+
+
+def _fly_many(flat: NDArray[np.int64], starts: NDArray[np.int64], grid: FieldGrid, cm: CostModel, budget: float,
+              start: int, launch: int, max_observations: int, *, fill: bool, legs_m: _Legs | None = None,
+              ) -> list[_Flight]:
+    """:func:`_fly` for each sequence ``flat[starts[i]:starts[i + 1]]`` (in parallel)."""
     dist_m = _Legs(grid, cm.metric) if legs_m is None else legs_m
-    per_m, per_photo = cm.budget_per_m, cm.budget_per_observation
-    seq = np.asarray(seq, dtype=np.int64)
-    if seq.size:
-        # a plot that even a flight straight from the start (and home) cannot afford is never
-        # flown (the triangle inequality): leaving it out changes nothing and saves the work on
-        # large fields, where most of a long design lies out of reach of a tight budget
-        direct = per_m * dist_m.to_all(start)[seq] + per_photo
-        if cm.return_to_launch:
-            direct = direct + per_m * dist_m.to_all(launch)[seq]
-        seq = np.ascontiguousarray(seq[direct <= budget + 1e-6 + 1e-12 * abs(budget)])
-    home = dist_m.to_all(launch)[seq] if cm.return_to_launch else np.zeros(seq.size)
-    order = np.empty(seq.size, dtype=np.int64)
-    # no plot is affordable once the budget left is below a photo, the shortest leg between two
-    # plots and the shortest way home: the passes stop there (the same result, sooner)
-    floor = per_photo + per_m * (float(dist_m.table.ravel()[1:].min()) if dist_m.table.size > 1 else 0.0) + (
-        per_m * float(home.min()) if seq.size and cm.return_to_launch else 0.0)
-    n, pos, dist = _fly_kernel(seq, np.ascontiguousarray(dist_m.table), dist_m.cols, float(per_m),
-                               float(per_photo), np.ascontiguousarray(home), bool(cm.return_to_launch),
-                               float(budget), int(start), int(max_observations), bool(fill), float(floor), order)
-    back = float(dist_m(pos, launch)) if cm.return_to_launch and n else 0.0
-    return _Flight(order[:n].copy(), dist, float(cm.budget_use(dist + back, n)))
+    per_m, per_photo = float(cm.budget_per_m), float(cm.budget_per_observation)
+    n_seq = starts.size - 1
+    lengths = np.diff(starts)
+    # photos a flight can hold: after the first, each needs a photo and a leg of at least the
+    # shortest one (the output buffer of each sequence)
+    min_leg = float(dist_m.table.ravel()[1:].min()) if dist_m.table.size > 1 else 0.0
+    step = per_photo + per_m * min_leg
+    cap = max_observations if step <= 0 else min(max_observations, int(budget / step) + 2)
+    room = np.minimum(lengths, max(cap, 0))
+    offsets = np.zeros(n_seq + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum(room)
+    order = np.empty(int(offsets[-1]), dtype=np.int64)
+    n = np.zeros(n_seq, dtype=np.int64)
+    pos = np.zeros(n_seq, dtype=np.int64)
+    dist = np.zeros(n_seq)
+    _fly_batch(np.ascontiguousarray(flat, dtype=np.int64), np.ascontiguousarray(starts, dtype=np.int64),
+               np.ascontiguousarray(dist_m.table), dist_m.cols, dist_m.to_all(start), dist_m.to_all(launch), per_m,
+               per_photo, bool(cm.return_to_launch), float(budget), int(start), int(max_observations), bool(fill),
+               min_leg, offsets, order, n, pos, dist)
+    out = []
+    for i in range(n_seq):
+        k, d = int(n[i]), float(dist[i])
+        back = float(dist_m(int(pos[i]), launch)) if cm.return_to_launch and k else 0.0
+        out.append(_Flight(order[offsets[i]:offsets[i] + k].copy(), d, float(cm.budget_use(d + back, k))))
+    return out
 
 
-@njit(cache=True)
-def _fly_kernel(seq, table, cols, per_m, per_photo, home, has_home, budget, start, max_obs, fill, floor, order):
-    """The passes of :func:`_fly`: ``order[:n]`` the plots flown; returns (n, last plot, metres).
+@njit(cache=True, parallel=True)
+def _fly_batch(flat, starts, table, cols, from_start, to_launch, per_m, per_photo, has_home, budget, start, max_obs,
+               fill, min_leg, offsets, order, n_out, pos_out, dist_out):
+    """The passes of :func:`_fly` for every sequence; sequence i's plots flown go to
+    ``order[offsets[i]:]``, their number, the last plot and the metres to the ``*_out`` arrays.
 
-    ``floor``: no plot other than the one the UAV is over needs less (see :func:`_fly`)."""
-    taken = np.zeros(seq.shape[0], dtype=np.bool_)
-    pos = start
-    dist = 0.0
-    n = 0
-    while n < max_obs:
-        added = 0
-        for i in range(seq.shape[0]):
-            if n >= max_obs:
-                break
-            remaining = budget - (per_m * dist + per_photo * n)
-            if n > 0 and remaining + 1e-9 < floor * (1.0 - 1e-12):
-                break  # the UAV is over a photographed plot: nothing else fits any more
-            if taken[i]:
-                continue
-            p = seq[i]
-            leg = table[abs(pos // cols - p // cols), abs(pos % cols - p % cols)]
-            need = per_m * leg + per_photo
+    A plot that even a flight straight from the start (and home) cannot afford is never flown
+    (the triangle inequality) and is left out at once; and no plot is affordable once the budget
+    left is below a photo, the shortest leg between two plots and the shortest way home of the
+    plots left, or below a photo and the way home from where the UAV is: the passes stop there.
+    All give the same flight, sooner."""
+    slack = 1e-6 + 1e-12 * abs(budget)
+    for i in prange(starts.shape[0] - 1):
+        seq = flat[starts[i]:starts[i + 1]]
+        keep = np.empty(seq.shape[0], dtype=np.int64)
+        m = 0
+        least_home = np.inf
+        for t in range(seq.shape[0]):
+            p = seq[t]
+            direct = per_m * from_start[p] + per_photo
             if has_home:
-                need = need + per_m * home[i]
-            if need <= remaining + 1e-9:
-                taken[i] = True
-                order[n] = p
-                dist = dist + leg
-                pos = p
-                n += 1
-                added += 1
-        if not fill or added == 0:
-            break
-    return n, pos, dist
+                direct = direct + per_m * to_launch[p]
+            if direct <= budget + slack:
+                keep[m] = p
+                m += 1
+                if to_launch[p] < least_home:
+                    least_home = to_launch[p]
+        floor = per_photo + per_m * min_leg + (per_m * least_home if has_home and m > 0 else 0.0)
+        taken = np.zeros(m, dtype=np.bool_)
+        base = offsets[i]
+        pos = start
+        dist = 0.0
+        n = 0
+        while n < max_obs:
+            added = 0
+            for t in range(m):
+                if n >= max_obs:
+                    break
+                remaining = budget - (per_m * dist + per_photo * n)
+                if n > 0 and remaining + 1e-9 < floor * (1.0 - 1e-12):
+                    break  # the UAV is over a photographed plot: nothing else fits any more
+                if has_home and remaining + 1e-9 < (per_photo + per_m * to_launch[pos]) * (1.0 - 1e-12):
+                    break  # a leg and the way home from there are no shorter than the way home from here
+                if taken[t]:
+                    continue
+                p = keep[t]
+                leg = table[abs(pos // cols - p // cols), abs(pos % cols - p % cols)]
+                need = per_m * leg + per_photo
+                if has_home:
+                    need = need + per_m * to_launch[p]
+                if need <= remaining + 1e-9:
+                    taken[t] = True
+                    order[base + n] = p
+                    dist = dist + leg
+                    pos = p
+                    n += 1
+                    added += 1
+            if not fill or added == 0:
+                break
+        n_out[i] = n
+        pos_out[i] = pos
+        dist_out[i] = dist
 
 
 def _check_mission(grid: FieldGrid, budget: float, start: int, launch: int, max_observations: int,
@@ -805,8 +855,10 @@ def prior_posterior(model: PairwiseMRF, mkey: bytes | None = None, known: Poster
 
 def ranking_draws(n_plots: int, samples: int) -> int:
     """Fields (or draws) a ranking averages over: ``samples`` up to :data:`SAMPLE_PLOTS` plots,
-    fewer in proportion above (at least 4): a larger field averages over more plots per field."""
-    n_fields = int(samples) if n_plots <= SAMPLE_PLOTS else max(4, math.ceil(samples * SAMPLE_PLOTS / n_plots))
+    fewer in proportion above (at least 4; at least :data:`MIN_DRAWS` draws above
+    :data:`DRAWN_ABOVE_PLOTS`): a larger field averages over more plots per field."""
+    least = MIN_DRAWS if n_plots > DRAWN_ABOVE_PLOTS else 4
+    n_fields = int(samples) if n_plots <= SAMPLE_PLOTS else max(least, math.ceil(samples * SAMPLE_PLOTS / n_plots))
     return min(n_fields, int(samples))
 
 
@@ -1027,11 +1079,9 @@ def best_design(
                               _se(expected), float(realised.mean()), n_fields, rule, 1, 1)
         return _remember(key, chosen)
 
-    designs, seqs = _catalogue_orders(grid, model.mask, start, cost_model.metric)
-    legs_m = _Legs(grid, cost_model.metric)
-    cands = [(designs[i // len(ORDERS)], ORDERS[i % len(ORDERS)],
-              _fly(seq, grid, cost_model, budget, start, launch, max_observations, fill=True, legs_m=legs_m))
-             for i, seq in enumerate(seqs)]
+    designs, flat, seq_starts = _catalogue_orders(grid, model.mask, start, cost_model.metric)
+    flights = _fly_many(flat, seq_starts, grid, cost_model, budget, start, launch, max_observations, fill=True)
+    cands = [(designs[i // len(ORDERS)], ORDERS[i % len(ORDERS)], f) for i, f in enumerate(flights)]
     pruned = _prune(cands, n)
     log.info("%d designs x %d orders fitted to %.6g %s; %d left after pruning", len(designs), len(ORDERS),
              budget, cost_model.budget_unit, len(pruned))
@@ -1039,7 +1089,7 @@ def best_design(
     # one field of a large grid averages over as many plots as many small fields
     screen = min(int(screen_samples) if n <= COARSE_ABOVE_PLOTS else 1, n_fields)
     if n > SAMPLE_PLOTS:
-        keep = max(6, math.ceil(keep * SAMPLE_PLOTS / n))
+        keep = max(MIN_FINALISTS if drawn else 6, math.ceil(keep * SAMPLE_PLOTS / n))
     if len(pruned) > keep:
         if screen_by == "coverage":
             # the coverage objective of each design under the prior (no BP per design): on the
@@ -1073,18 +1123,22 @@ def best_design(
     return _remember(key, chosen)
 
 
-_ORDERS_CACHE: OrderedDict[tuple, tuple[list[Design], list[NDArray[np.int64]]]] = OrderedDict()
+_ORDERS_CACHE: OrderedDict[tuple, tuple[list[Design], NDArray[np.int64], NDArray[np.int64]]] = OrderedDict()
 
 
 def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metric: Metric,
-                      ) -> tuple[list[Design], list[NDArray[np.int64]]]:
-    """The catalogue and each design's flight orders (``ORDERS`` per design, design-major),
-    cached: they depend on the start plot but not on the budget."""
+                      ) -> tuple[list[Design], NDArray[np.int64], NDArray[np.int64]]:
+    """The catalogue and each design's flight orders (``ORDERS`` per design, design-major: order
+    i is ``flat[starts[i]:starts[i + 1]]``), cached: they depend on the start plot but not on the
+    budget."""
     key = (grid.rows, grid.cols, grid.plot_size_m, grid.plot_length_m, mask.tobytes(), start, metric)
     if key not in _ORDERS_CACHE:
         designs = candidate_designs(grid, mask)
         seqs = [flight_order(d, grid, start, o, metric) for d in designs for o in ORDERS]
-        _ORDERS_CACHE[key] = (designs, seqs)
+        starts = np.zeros(len(seqs) + 1, dtype=np.int64)
+        starts[1:] = np.cumsum([q.size for q in seqs])
+        flat = np.concatenate(seqs).astype(np.int64) if seqs else np.zeros(0, dtype=np.int64)
+        _ORDERS_CACHE[key] = (designs, flat, starts)
         if len(_ORDERS_CACHE) > 16:
             _ORDERS_CACHE.popitem(last=False)
     _ORDERS_CACHE.move_to_end(key)

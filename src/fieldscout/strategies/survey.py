@@ -271,7 +271,8 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             plan: RoutePlan = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch, slots=slots,
                                             objective=objective, committed=committed)  # type: ignore[arg-type]
             # the committed photos are flown in the plan's order; keep those the plan kept
-            kept = tuple(p for p in plan.plots if p in set(committed))
+            in_design = set(committed)
+            kept = tuple(p for p in plan.plots if p in in_design)
             options.append((share, design_name, objective, kept, plan.plots))
     for *_, plots in options:
         assert route_budget(grid, cm, start, plots, launch) <= budget + 1e-6
