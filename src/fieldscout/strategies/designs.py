@@ -228,17 +228,18 @@ def _build(grid: FieldGrid, inside: NDArray[np.bool_], name: str, orientation: O
     """A design of lines at ``positions``, every ``step``-th plot along each, centred."""
     extent = grid.cols if orientation == "rows" else grid.rows  # plots along one line
     first = ((extent - 1) % step) // 2  # centre the pattern: equal margins at both ends
-    lines, starts = [], [0]
-    for i, pos in enumerate(positions.tolist()):
-        off = (first + (step // 2 if staggered and i % 2 else 0)) % step
-        along = np.arange(off, extent, step, dtype=np.int64)
-        plots = pos * grid.cols + along if orientation == "rows" else along * grid.cols + pos
-        plots = plots[inside[plots]]
-        if plots.size:
-            lines.append(plots)
-            starts.append(starts[-1] + plots.size)
-    flat = np.concatenate(lines) if lines else np.zeros(0, dtype=np.int64)
-    return Design(name, orientation, requested, step, staggered, flat, np.asarray(starts))
+    n = positions.size
+    offs = (first + np.where(staggered & (np.arange(n) % 2 == 1), step // 2, 0)) % step
+    counts = np.maximum(0, -(-(extent - offs) // step))  # len(range(off, extent, step)) per line
+    line = np.repeat(np.arange(n), counts)
+    along = offs[line] + step * (np.arange(line.size) - np.repeat(np.cumsum(counts) - counts, counts))
+    pos = np.asarray(positions, dtype=np.int64)[line]
+    plots = (pos * grid.cols + along if orientation == "rows" else along * grid.cols + pos).astype(np.int64)
+    keep = inside[plots]
+    plots, line = plots[keep], line[keep]
+    per = np.bincount(line, minlength=n)
+    starts = np.concatenate(([0], np.cumsum(per[per > 0])))
+    return Design(name, orientation, requested, step, staggered, plots, starts)
 
 
 def _today(grid: FieldGrid, inside: NDArray[np.bool_], name: str) -> Design:
@@ -344,20 +345,6 @@ def candidate_designs(grid: FieldGrid, mask: ArrayLike | None = None, *,
 
 
 # ------------------------------------------------------------------------------- flight order
-def _serpentine(lines: Sequence[NDArray[np.int64]], grid: FieldGrid, start: int, metric: Metric,
-                first_forward: bool | None = None) -> NDArray[np.int64]:
-    """Lines flown in the given sequence, alternating direction; the first line from its end
-    nearest ``start`` (or forward when ``first_forward``)."""
-    if not lines:
-        return np.zeros(0, dtype=np.int64)
-    head = lines[0]
-    if first_forward is None:
-        ends = grid.distance_m(start, np.array([head[0], head[-1]]), metric)
-        first_forward = bool(ends[0] <= ends[1])
-    out = [ln if (k % 2 == 0) == first_forward else ln[::-1] for k, ln in enumerate(lines)]
-    return np.concatenate(out)
-
-
 def flight_order(design: Design, grid: FieldGrid, start: int, order: Order = "serpentine",
                  metric: Metric = "manhattan") -> NDArray[np.int64]:
     """The design's plots in flight order from ``start``.
@@ -377,24 +364,36 @@ def flight_order(design: Design, grid: FieldGrid, start: int, order: Order = "se
     >>> flight_order(d, g, start=6, order="out-and-back").tolist()
     [6, 7, 8, 2, 1, 0, 3, 4, 5]
     """
-    lines = design.line_plots()
-    if not lines:
+    ls = design.line_starts
+    n_lines = ls.size - 1
+    if n_lines < 1:
         return np.zeros(0, dtype=np.int64)
+    plots = design.plots
     # lines are parallel: fly from the side of the field nearest the start
     r, c = grid.rowcol(int(start))
     pos = r if design.orientation == "rows" else c
 
-    def line_pos(ln: NDArray[np.int64]) -> int:
-        lr, lc = divmod(int(ln[0]), grid.cols)
+    def line_pos(i: int) -> int:
+        lr, lc = divmod(int(plots[ls[i]]), grid.cols)
         return lr if design.orientation == "rows" else lc
 
-    if abs(pos - line_pos(lines[-1])) < abs(pos - line_pos(lines[0])):
-        lines = lines[::-1]
+    idx = np.arange(n_lines)
+    if abs(pos - line_pos(n_lines - 1)) < abs(pos - line_pos(0)):
+        idx = idx[::-1]
     if order == "out-and-back":
-        lines = lines[0::2] + lines[1::2][::-1]
+        idx = np.concatenate((idx[0::2], idx[1::2][::-1]))
     elif order != "serpentine":
         raise InputError(f"unknown flight order {order!r}; choose from {', '.join(ORDERS)}")
-    return _serpentine(lines, grid, int(start), metric)
+    # line after line, alternating direction, the first from its end nearest the start
+    head = idx[0]
+    ends = grid.distance_m(int(start), np.array([plots[ls[head]], plots[ls[head + 1] - 1]]), metric)
+    first_forward = bool(ends[0] <= ends[1])
+    lengths = ls[idx + 1] - ls[idx]
+    forward = (np.arange(n_lines) % 2 == 0) == first_forward
+    within = np.arange(int(lengths.sum())) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    src = np.where(np.repeat(forward, lengths), np.repeat(ls[idx], lengths) + within,
+                   np.repeat(ls[idx + 1] - 1, lengths) - within)
+    return plots[src]
 
 
 # ----------------------------------------------------------------------------- budget fitting
