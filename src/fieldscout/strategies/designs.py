@@ -816,25 +816,50 @@ def _sampled_fields(model: PairwiseMRF, mkey: bytes, samples: int, seed: int) ->
 
 
 _COVERAGE: OrderedDict[bytes, Any] = OrderedDict()
+_PARTIAL: OrderedDict[bytes, Any] = OrderedDict()
 _PRIORS: OrderedDict[bytes, Posterior] = OrderedDict()
 _UNIFORMS: OrderedDict[tuple, NDArray[np.float64]] = OrderedDict()
 
 
 def _prior_coverage(model: PairwiseMRF, mkey: bytes, plots: ArrayLike | None = None) -> Any:
-    """The prior's coverage values (what one photo tells around it), cached per model; for
-    ``plots`` only (not cached) when given."""
+    """The prior's coverage values (what one photo tells around it), cached per model; with
+    ``plots``, values for at least those plots (a large field's screen): the rows computed so
+    far for the model are kept and only the missing plots are computed (objective values count
+    the rows of a set's plots only, so more rows change nothing)."""
     from ..quality import influence_extent
     from .coverage import CoverageValues
 
     if plots is not None:
-        return CoverageValues.from_posterior(prior_posterior(model, mkey), influence_extent(model),
-                                             np.unique(np.asarray(plots, dtype=np.int64)))
+        want = np.unique(np.asarray(plots, dtype=np.int64))
+        have = _PARTIAL.get(mkey)
+        missing = want if have is None else np.setdiff1d(want, have.candidates, assume_unique=True)
+        if missing.size or have is None:
+            fresh = CoverageValues.from_posterior(prior_posterior(model, mkey), influence_extent(model), missing)
+            have = fresh if have is None else _merged(have, fresh)
+            _PARTIAL[mkey] = have
+            if len(_PARTIAL) > 2:
+                _PARTIAL.popitem(last=False)
+        _PARTIAL.move_to_end(mkey)
+        return have
     if mkey not in _COVERAGE:
         _COVERAGE[mkey] = CoverageValues.from_posterior(model.posterior(), influence_extent(model))
         if len(_COVERAGE) > 8:
             _COVERAGE.popitem(last=False)
     _COVERAGE.move_to_end(mkey)
     return _COVERAGE[mkey]
+
+
+def _merged(a: Any, b: Any) -> Any:
+    """Coverage values of two disjoint candidate sets of the same beliefs, as one (sorted)."""
+    from .coverage import CoverageValues
+
+    order = np.argsort(np.concatenate([a.candidates, b.candidates]), kind="stable")
+
+    def cat(x: NDArray, y: NDArray) -> NDArray:
+        return np.ascontiguousarray(np.concatenate([x, y])[order])
+
+    return CoverageValues(cat(a.candidates, b.candidates), cat(a.plots, b.plots), cat(a.value, b.value),
+                          cat(a.valid, b.valid), cat(a.side, b.side), a.now, a.half)
 
 
 def prior_posterior(model: PairwiseMRF, mkey: bytes | None = None, known: Posterior | None = None) -> Posterior:
@@ -897,6 +922,7 @@ def clear_design_cache() -> None:
     _RANKINGS.clear()
     _FIELDS.clear()
     _COVERAGE.clear()
+    _PARTIAL.clear()
     _PRIORS.clear()
     _UNIFORMS.clear()
     _CATALOGUES.clear()
