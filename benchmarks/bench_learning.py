@@ -53,7 +53,9 @@ def _real(job: tuple) -> dict:
     truth_fields = builtin(name)
     truth = truth_fields.classes[0].astype(np.int64)
     k = truth_fields.n_classes
-    grid = fs.FieldGrid(*truth.shape)
+    rows, cols = truth.shape
+    # the field's own plots (the weed trial's are 15 m x 1.8 m), 3 m squares where none are stored
+    grid = fs.FieldGrid(rows, cols, truth_fields.plot_width_m or 3.0, truth_fields.plot_length_m)
     model = fs.mrf.m1(grid, n_classes=k)
     res = run_mission(truth, model, strategy, "energy", budget, launch=launch, learn=learn)
     seen = [r["observed"] for r in res.trace]

@@ -93,6 +93,7 @@ _PX4_MODES = {(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "AUT
 _PX4_LOITER, _PX4_MISSION, _PX4_RTL = (4, 3), (4, 4), (4, 5)
 _RETURNING = {"RTL", "LAND", "SMART_RTL", "AUTO.RTL", "AUTO.LAND"}
 _IN_MISSION = {"AUTO", "AUTO.MISSION"}
+_CAMERA_COMMANDS = {203, 2000}  # MAV_CMD_DO_DIGICAM_CONTROL, MAV_CMD_IMAGE_START_CAPTURE
 
 _GCS_SYSTEM, _GCS_COMPONENT = 255, 190  # MAV_COMP_ID_MISSIONPLANNER, as ground stations identify
 _MAV_TYPE_GCS = 6
@@ -965,6 +966,7 @@ class MavlinkVehicle(VehicleAccounts):
                 if not reached:
                     log.warning("MISSION_ITEM_REACHED for plot %d (item %d) was lost: confirmed from the position "
                                 "and MISSION_CURRENT", plot, seq)
+                self._await_camera(u, seq, plot)
                 return
             if reached and not held and not warned:
                 warned = True
@@ -988,6 +990,21 @@ class MavlinkVehicle(VehicleAccounts):
                                    f"({(self._vehicle_ms - t_vehicle) / 1000:.0f} s vehicle time); it is returning "
                                    "to launch")
             self._pump(0.2)
+
+    def _await_camera(self, u: _Upload, seq: int, plot: int) -> None:
+        """When a camera item follows the waypoint, wait until the autopilot is past it: a command
+        sent now (the next upload, the RTL at the end of the mission) must not pre-empt the shot."""
+        camera = seq + 1
+        if camera >= len(u.items) or u.items[camera].command not in _CAMERA_COMMANDS:
+            return
+        t_wall = time.monotonic()
+        t_vehicle = self._vehicle_ms
+        while u.current <= camera:
+            if time.monotonic() - t_wall > self.timeout_s or self._vehicle_ms - t_vehicle > 5000.0:
+                log.warning("the autopilot did not report moving past the camera item after plot %d (item %d); "
+                            "going on", plot, camera)
+                return
+            self._pump(0.05)
 
     def _check_mode(self, plot: int) -> None:
         """The vehicle must still be flying the mission; say who took it away if not."""
