@@ -20,6 +20,7 @@ from ..mrf.model import m1
 from ..planning import NavigationTask, plan
 from ..quality import expected_gain
 from ..strategies import MissionView, Survey
+from ..strategies.survey import compile_large_field_kernels
 
 __all__ = ["compile_kernels"]
 
@@ -60,6 +61,7 @@ def compile_kernels() -> float:
                                budget / 2, get_cost_model(cost_name), 20, np.random.default_rng(0),
                                tuple(seen), learning=learning)
             survey.next_plots(view)
+    compile_large_field_kernels()
     _done = True
     seconds = time.perf_counter() - t0
     log.info("numeric kernels ready in %.2f s", seconds)
