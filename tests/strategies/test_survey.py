@@ -148,3 +148,23 @@ def test_updated_coverage_values_match_a_fresh_computation(field):
     np.testing.assert_array_equal(upd.plots, fresh.plots)
     assert np.max(np.abs(upd.value - fresh.value)) < 0.01
     assert 70 not in upd.candidates.tolist() and 100 not in upd.candidates.tolist()
+
+
+def test_coverage_values_of_no_candidates():
+    """An update where no window moved asks for no fresh candidates (it crashed on drill plots)."""
+    from fieldscout.strategies.coverage import CoverageValues
+
+    post = fs.mrf.m1(fs.FieldGrid(6, 5, 1.8, plot_length_m=15.0)).posterior({0: 1})
+    values = CoverageValues.from_posterior(post, (3, 1), [])
+    assert values.candidates.size == 0 and values.plots.shape[0] == 0
+
+
+def test_learning_survey_on_drill_plots():
+    """The weed trial's geometry: 15 m x 1.8 m plots, a learned prior, the energy cost model."""
+    grid = fs.FieldGrid(30, 6, 1.8, plot_length_m=15.0)
+    model = fs.mrf.m1(grid)
+    truth = model.sample(1, seed=4)[0]
+    res = fs.run_mission(truth, model, "survey", "energy", 20_000.0, seed=1, learn=True)
+    s = res.summary
+    assert s["observations"] >= 10 and s["energy_j"] <= 20_000.0 + 1e-6 and s["learn"] is True
+    assert len(set(res.path)) == len(res.path)

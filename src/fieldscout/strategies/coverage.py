@@ -133,9 +133,9 @@ class CoverageValues:
         rr = r[:, None, None] + dr[None]
         cc = c[:, None, None] + dc[None]
         on = (rr >= 0) & (rr < grid.rows) & (cc >= 0) & (cc < grid.cols)
-        plots = np.where(on, rr * grid.cols + cc, 0).reshape(cand.size, -1)
-        valid = on.reshape(cand.size, -1) & inside[plots]
-        value = np.where(valid, np.nan_to_num(pv.expected.reshape(cand.size, -1)), 0.0)
+        plots = np.where(on, rr * grid.cols + cc, 0).reshape(cand.size, dr.size)
+        valid = on.reshape(cand.size, dr.size) & inside[plots]
+        value = np.where(valid, np.nan_to_num(pv.expected.reshape(cand.size, dr.size)), 0.0)
         # the candidate seen from j: j lies at (dr, dc) from i, so i lies at (-dr, -dc) from j
         side = np.where(np.abs(dr) >= np.abs(dc), np.where(dr > 0, _SIDE_UP, _SIDE_DOWN),
                         np.where(dc > 0, _SIDE_LEFT, _SIDE_RIGHT))
