@@ -12,22 +12,11 @@ import subprocess
 import sys
 
 SCRIPT = r"""
-import json, sys
-import numpy as np
-from numba.core.registry import CPUDispatcher
+import json
 import fieldscout as fs
 from fieldscout.mission import Mission, NoisySensor
-from fieldscout.mission.warmup import compile_kernels
+from fieldscout.mission.warmup import compile_kernels, compiled_signatures as signatures
 from fieldscout.strategies import STRATEGIES
-
-def signatures():
-    out = {}
-    for name, mod in list(sys.modules.items()):
-        if name.startswith("fieldscout"):
-            for attr, f in vars(mod).items():
-                if isinstance(f, CPUDispatcher):
-                    out[f"{name}.{attr}"] = sorted(map(str, f.signatures))
-    return out
 
 compile_kernels()
 before = signatures()

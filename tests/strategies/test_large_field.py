@@ -110,20 +110,10 @@ def test_survey_mission_on_a_large_field(big, cost_model, budget):
 
 
 LARGE_SCRIPT = r"""
-import json, sys
-from numba.core.registry import CPUDispatcher
+import json
 import fieldscout as fs
 from fieldscout.mission import Mission, NoisySensor
-from fieldscout.mission.warmup import compile_kernels
-
-def signatures():
-    out = {}
-    for name, mod in list(sys.modules.items()):
-        if name.startswith("fieldscout"):
-            for attr, f in vars(mod).items():
-                if isinstance(f, CPUDispatcher):
-                    out[f"{name}.{attr}"] = sorted(map(str, f.signatures))
-    return out
+from fieldscout.mission.warmup import compile_kernels, compiled_signatures as signatures
 
 compile_kernels()
 before = signatures()

@@ -22,7 +22,7 @@ from ..quality import expected_gain
 from ..strategies import MissionView, Survey
 from ..strategies.survey import compile_large_field_kernels
 
-__all__ = ["compile_kernels"]
+__all__ = ["compile_kernels", "compiled_signatures"]
 
 log = logging.getLogger(__name__)
 
@@ -66,3 +66,21 @@ def compile_kernels() -> float:
     seconds = time.perf_counter() - t0
     log.info("numeric kernels ready in %.2f s", seconds)
     return seconds
+
+
+def compiled_signatures() -> dict[str, list[str]]:
+    """Every numba kernel of fieldscout loaded so far, with the signatures compiled for it.
+
+    Taken before and after a mission, it shows exactly what the mission compiled (the tests
+    require nothing once :func:`compile_kernels` has run)."""
+    import sys
+
+    from numba.core.registry import CPUDispatcher
+
+    out: dict[str, list[str]] = {}
+    for name, module in list(sys.modules.items()):
+        if name.startswith("fieldscout"):
+            for attr, value in vars(module).items():
+                if isinstance(value, CPUDispatcher):
+                    out[f"{name}.{attr}"] = sorted(map(str, value.signatures))
+    return out
