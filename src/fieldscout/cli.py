@@ -125,6 +125,25 @@ def _add_prior_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--beta-o", type=_positive_float, default=None, help="m2: coupling across rows (default 1)")
 
 
+def _add_flight_args(p: argparse.ArgumentParser, cost_help: str) -> None:
+    """The mission settings ``mission`` and ``fly`` share: strategy, cost model, budget, limits."""
+    from .costs import COST_MODELS
+    from .strategies import DEFAULT_STRATEGY, STRATEGIES
+
+    p.add_argument("--strategy", choices=list(STRATEGIES), default=DEFAULT_STRATEGY,
+                   help=f"how plots are chosen (default {DEFAULT_STRATEGY})")
+    p.add_argument("--cost-model", choices=list(COST_MODELS), default="paper",
+                   help=cost_help)
+    p.add_argument("--budget", type=_nonneg_float, default=None,
+                   help="flight budget in the cost model's unit (default 4500 m / 60000 J)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    p.add_argument("--sampling-limit", type=_fraction, default=0.5, help="stop at this fraction observed (0.5)")
+    p.add_argument("--n-goals", type=_positive_int, default=None, help="replanning: goals per plan (5%% of plots)")
+    p.add_argument("--threshold-per-goal", type=_nonneg_float, default=0.6,
+                   help="replanning: replan when the deviation exceeds this times the goals (0.6)")
+    p.add_argument("--planner", choices=["auto", "route", "siw"], default="auto", help="route planner (auto)")
+
+
 DEFAULT_CLASSES = 4
 
 
@@ -877,28 +896,18 @@ def make_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_show)
 
     from .costs import COST_MODELS
-    from .strategies import DEFAULT_STRATEGY, STRATEGIES
+    from .strategies import STRATEGIES
 
     m = sub.add_parser("mission", help="fly a (simulated) field and map it (default: the paper's setting)")
     _add_model_args(m)
     _add_prior_args(m)
     m.add_argument("--truth", help=".npy of fields to fly over (default: sample one from the model)")
     m.add_argument("--index", type=_nonneg_int, default=0, help="which field of --truth (default 0)")
-    m.add_argument("--strategy", choices=list(STRATEGIES), default=DEFAULT_STRATEGY,
-                   help=f"how plots are chosen (default {DEFAULT_STRATEGY})")
-    m.add_argument("--cost-model", choices=list(COST_MODELS), default="paper",
-                   help="paper: grid moves, budget in metres; energy: straight flight, joules (default paper)")
-    m.add_argument("--budget", type=_nonneg_float, default=None,
-                   help="flight budget in the cost model's unit (default 4500 m / 60000 J)")
-    m.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
-    m.add_argument("--sampling-limit", type=_fraction, default=0.5, help="stop at this fraction observed (0.5)")
+    _add_flight_args(m, cost_help="paper: grid moves, budget in metres; energy: straight flight, joules "
+                     "(default paper)")
     m.add_argument("--launch", metavar="ROW,COL", default=None,
                    help="launch plot, row 0 at the top as in the arrays (default: the bottom-left corner, or the "
                    "nearest plot inside the field)")
-    m.add_argument("--n-goals", type=_positive_int, default=None, help="replanning: goals per plan (5%% of plots)")
-    m.add_argument("--threshold-per-goal", type=_nonneg_float, default=0.6,
-                   help="replanning: replan when the deviation exceeds this times the goals (0.6)")
-    m.add_argument("--planner", choices=["auto", "route", "siw"], default="auto", help="route planner (auto)")
     m.add_argument("--noise", type=_error_rate, default=0.0,
                    help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
     m.add_argument("--out", default="fieldscout-out", help="output folder (default ./fieldscout-out)")
@@ -933,18 +942,7 @@ def make_parser() -> argparse.ArgumentParser:
     f.add_argument("--camera-option", action="append", metavar="KEY=VALUE", default=[],
                    help="an option for the camera plug-in (repeat)")
     f.add_argument("--noise", type=_error_rate, default=0.0, help="sim camera: error rate (default 0)")
-    f.add_argument("--strategy", choices=list(STRATEGIES), default=DEFAULT_STRATEGY,
-                   help=f"how plots are chosen (default {DEFAULT_STRATEGY})")
-    f.add_argument("--cost-model", choices=list(COST_MODELS), default="paper",
-                   help="paper or energy (default paper); the way home is always kept in reserve")
-    f.add_argument("--budget", type=_nonneg_float, default=None,
-                   help="flight budget in the cost model's unit (default 4500 m / 60000 J)")
-    f.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
-    f.add_argument("--sampling-limit", type=_fraction, default=0.5, help="stop at this fraction observed (0.5)")
-    f.add_argument("--n-goals", type=_positive_int, default=None, help="replanning: goals per plan (5%% of plots)")
-    f.add_argument("--threshold-per-goal", type=_nonneg_float, default=0.6,
-                   help="replanning: replan when the deviation exceeds this times the goals (0.6)")
-    f.add_argument("--planner", choices=["auto", "route", "siw"], default="auto", help="route planner (auto)")
+    _add_flight_args(f, cost_help="paper or energy (default paper); the way home is always kept in reserve")
     f.add_argument("--no-arm", dest="arm", action="store_false",
                    help="the pilot arms the vehicle; fieldscout waits for the armed flag, then starts")
     f.add_argument("--takeoff-battery", type=_number_type(float, 0.0, maximum=100.0, what="a percentage"),
