@@ -4,10 +4,14 @@ Every budget is flown as its own mission (17 x 25 fields of the paper, launch bo
 sampling limit 50 %), `survey` and `lattice` (the best systematic design for the budget) on the
 same fields; the table gives mean CES and the paired difference survey - lattice with its
 standard error, beside the targets. Also: the outer two-plot ring's CES, the noisy camera, the
-energy survey needs to match the lattice's map at 60 kJ, and the survey's CPU time.
+energy survey needs to match the lattice's map at 60 kJ, the survey's CPU time, and a wrong prior
+(``wrongprior``: M1 fields mapped with beta = 1, M2 fields with the isotropic M1) at 1500 m and
+60 kJ, where survey learns the prior in flight and is compared with the lattice flown on the same
+wrong prior, fixed and learning.
 
 Run: ``python benchmarks/bench_survey.py`` (100 fields per model, ~1 h on 2 cores);
-``--fields 20`` for a quick look; ``--cases paper`` / ``energy`` / ``noise`` / ``match`` to pick.
+``--fields 20`` for a quick look; ``--cases paper`` / ``energy`` / ``noise`` / ``match`` /
+``wrongprior`` to pick.
 """
 
 from __future__ import annotations
@@ -33,14 +37,20 @@ def ring_mask(grid: fs.FieldGrid, width: int = 2) -> np.ndarray:
     return (r < width) | (c < width) | (r >= grid.rows - width) | (c >= grid.cols - width)
 
 
+def wrong_prior(model_name: str, grid: fs.FieldGrid) -> fs.mrf.PairwiseMRF:
+    """The issue's misspecified priors: M1 fields mapped with beta = 1, M2 fields isotropic (M1)."""
+    return fs.mrf.m1(grid, beta=1.0) if model_name == "m1" else fs.mrf.m1(grid)
+
+
 def _fly(job: tuple) -> dict:
-    model_name, index, cost_model, budget, noise, strategy = job
+    model_name, index, cost_model, budget, noise, strategy, *rest = job
+    prior, learn = rest if rest else ("true", False)
     grid = fs.FieldGrid(17, 25)
-    model = fs.mrf.MODELS[model_name](grid)
+    model = fs.mrf.MODELS[model_name](grid) if prior == "true" else wrong_prior(model_name, grid)
     truth = _fields(model_name)[index]
     sensor = NoisySensor.symmetric(truth, 4, noise, seed=index) if noise else None
     t0 = time.process_time()
-    res = run_mission(truth, model, strategy, cost_model, budget, seed=index, sensor=sensor)
+    res = run_mission(truth, model, strategy, cost_model, budget, seed=index, sensor=sensor, learn=learn)
     cpu = time.process_time() - t0
     ring = ring_mask(grid)
     est = res.estimate.ravel()
@@ -78,10 +88,28 @@ def run_case(pool: ProcessPoolExecutor, n: int, model_name: str, cost_model: str
     return out[:n], out[n:]
 
 
+def wrong_prior_case(pool: ProcessPoolExecutor, n: int, model_name: str) -> None:
+    """Survey learning from a wrong prior against the lattice on the same prior (fixed, learning)."""
+    for cost_model, budget in (("paper", 1500.0), ("energy", 60_000.0)):
+        t0 = time.perf_counter()
+        runs = [("survey", True), ("lattice", False), ("lattice", True)]
+        jobs = [(model_name, i, cost_model, budget, 0.0, s, "wrong", learn) for s, learn in runs for i in range(n)]
+        out = list(pool.map(_fly, jobs, chunksize=4))
+        survey, fixed, learned = out[:n], out[n:2 * n], out[2 * n:]
+        d_fixed = np.array([a["ces"] - b["ces"] for a, b in zip(survey, fixed, strict=True)])
+        d_learn = np.array([a["ces"] - b["ces"] for a, b in zip(survey, learned, strict=True)])
+        label = f"{model_name} {cost_model} {budget:g} wrong prior"
+        print(f"{label:26s} lattice {np.mean([b['ces'] for b in fixed]):.4f} (learning "
+              f"{np.mean([b['ces'] for b in learned]):.4f})  survey+learn {np.mean([a['ces'] for a in survey]):.4f}  "
+              f"diff vs lattice {_mean_se(d_fixed)} ({'>= 0' if d_fixed.mean() >= 0 else 'BELOW'}), vs lattice+learn "
+              f"{_mean_se(d_learn)} ({'>= 0' if d_learn.mean() >= 0 else 'BELOW'})  "
+              f"[{time.perf_counter() - t0:.0f} s]", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fields", type=int, default=100)
-    ap.add_argument("--cases", default="paper,energy,noise,match")
+    ap.add_argument("--cases", default="paper,energy,noise,match,wrongprior")
     ap.add_argument("--models", default="m1,m2")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
@@ -130,6 +158,8 @@ def main() -> None:
                     need = grid_e[hit[0]] if hit.size else float("nan")
                     print(f"{'':26s} energy survey needs for the lattice's 60 kJ map: {need / 1000:.1f} kJ "
                           f"({100 * need / 60_000:.0f} % of 60 kJ; target <= 85 %)", flush=True)
+            if "wrongprior" in cases:
+                wrong_prior_case(pool, n, model_name)
 
 
 if __name__ == "__main__":

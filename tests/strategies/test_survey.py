@@ -125,6 +125,33 @@ def test_survey_reports_its_choice(field):
     assert 0.0 <= decided["design_share"] <= 1.0 and 0 < decided["expected_ces"] <= 1
 
 
+def test_clear_of_design_needs_an_advantage_beyond_its_standard_error():
+    from fieldscout.strategies.survey import _clear_of_design
+
+    design = np.array([0.70, 0.72, 0.74, 0.76])
+    steady = design + 0.01  # better on every field: clear at any margin
+    shaky = design + np.array([0.05, -0.04, 0.05, -0.04])  # better on average, by less than its SE
+    scores = np.stack([design, steady, shaky])
+    assert _clear_of_design(scores, [1.0, 0.7, 0.0], 1.0) == [True, True, False]
+    assert _clear_of_design(scores, [1.0, 0.7, 0.0], 0.0) == [True, True, True]
+    # no design alone in the portfolio: nothing to stay with
+    assert _clear_of_design(scores, [0.7, 0.5, 0.0], 1.0) == [True, True, True]
+
+
+def test_survey_margin_keeps_the_design_unless_a_plan_is_clearly_better(field):
+    from fieldscout.strategies import Survey
+
+    model, truth = field
+    plain = Survey(margin=0.0)
+    run_mission(truth, model, plain, "energy", 25_000.0)
+    strict = Survey(margin=1e6)
+    run_mission(truth, model, strict, "energy", 25_000.0)
+    assert strict.choice_.share == 1.0 and strict.choice_.objective is None
+    # the same portfolio was scored; only the rule between them differs
+    assert sorted(strict.choice_.candidates) == sorted(plain.choice_.candidates)
+    assert plain.choice_.expected_ces == pytest.approx(max(c[3] for c in plain.choice_.candidates), abs=1e-6)
+
+
 def test_bad_survey_settings():
     from fieldscout.strategies import Survey
 
@@ -134,6 +161,8 @@ def test_bad_survey_settings():
         Survey(replan_every=0)
     with pytest.raises(fs.InputError, match="share"):
         Survey(shares=(1.5,))
+    with pytest.raises(fs.InputError, match="margin"):
+        Survey(margin=-1.0)
 
 
 def test_updated_coverage_values_match_a_fresh_computation(field):

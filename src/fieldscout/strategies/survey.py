@@ -10,7 +10,11 @@ rule that picks the best systematic design, :func:`~fieldscout.strategies.design
   the design spreads the photos evenly, the completion puts the rest where they tell most;
 * photos chosen by the coverage objective alone.
 
-The plan with the highest expected quality is flown. Its design part is kept all flight long; the
+The plan with the highest expected quality is flown, but a plan other than the best systematic
+design is flown only when its paired advantage over that design on the ranking fields exceeds
+``margin`` standard errors: with 16 fields a small advantage is as often noise as not (on 30
+fields of the paper's M1 at 1000 m the plain rule lost 0.006 ± 0.003 against the design). Its
+design part is kept all flight long; the
 chosen part is re-planned from the current beliefs every ``replan_every`` photos (and when the
 photos depart from what was expected by more than ``surprise`` classes on average), with the
 budget and photos then left: that is where the photos seen so far pay, by placing the rest where
@@ -109,13 +113,17 @@ class Survey(StrategyBase):
         When the mission learns its prior, the portfolio (scored under a prior that is only a
         guess) is skipped: the best systematic design for this share of the budget is flown
         first, and the rest is planned against the prior learned from its photos.
+    margin : float
+        Leave the best systematic design (share 1.0) only for a plan whose mean advantage over
+        it, field by field on the ranking fields, exceeds this many standard errors of that
+        mean (0: the plan with the best mean, whatever its margin).
     """
 
     name = "survey"
 
     def __init__(self, shares: tuple[float, ...] = (1.0, 0.7, 0.0), objectives: tuple[str, ...] = OBJECTIVES,
                  replan_every: int = 8, max_replans: int = 12, surprise: float = 1.0, samples: int = 16,
-                 learning_share: float = 0.5):
+                 learning_share: float = 0.5, margin: float = 1.0):
         self.shares = tuple(check_number(s, "share", minimum=0.0, maximum=1.0) for s in shares)
         if not self.shares:
             raise InputError("survey needs at least one design share")
@@ -131,6 +139,7 @@ class Survey(StrategyBase):
         self.samples = check_integer(samples, "samples", minimum=1)
         self.learning_share = check_number(learning_share, "learning_share", minimum=0.0, maximum=1.0,
                                            include_minimum=False)
+        self.margin = check_number(margin, "margin", minimum=0.0)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, view: MissionView) -> None:
@@ -174,7 +183,7 @@ class Survey(StrategyBase):
             plan = list(chosen.plots)
             self.in_design_ = True  # flown whole: no re-plan until it is done
         elif self.choice_ is None:
-            self.choice_, values = _choose(view, self.shares, self.objectives, self.samples)
+            self.choice_, values = _choose(view, self.shares, self.objectives, self.samples, self.margin)
             if values is not None and view.grid.n_plots > LARGE_FIELD_PLOTS:
                 # a large field's first re-plan updates these where the photos moved the beliefs
                 self.values_ = (view.posterior, values)
@@ -224,18 +233,18 @@ class Survey(StrategyBase):
 
 
 def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tuple[str, ...],
-                  samples: int) -> SurveyChoice:
+                  samples: int, margin: float = 1.0) -> SurveyChoice:
     """The portfolio choice before take-off (cached per model, budget, start and limits)."""
-    return _choose(view, shares, objectives, samples)[0]
+    return _choose(view, shares, objectives, samples, margin)[0]
 
 
 def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str, ...],
-            samples: int) -> tuple[SurveyChoice, CoverageValues | None]:
+            samples: int, margin: float = 1.0) -> tuple[SurveyChoice, CoverageValues | None]:
     """:func:`choose_survey`, with the coverage values it computed (None when cached)."""
     model, cm = view.model, view.cost_model
     camera = None if view.camera is None else view.camera.tobytes()
     key = (_model_key(model), cm, round(float(view.remaining_budget), 9), view.position, view.launch,
-           view.left_to_observe, shares, objectives, samples, camera,
+           view.left_to_observe, shares, objectives, samples, float(margin), camera,
            hashlib.sha256(np.packbits(view.observed_mask()).tobytes()).hexdigest())
     if key in _CHOICES:
         _CHOICES.move_to_end(key)
@@ -277,13 +286,16 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     for *_, plots in options:
         assert route_budget(grid, cm, start, plots, launch) <= budget + 1e-6
     if fields is not None:
-        means = [float(design_scores(model, o[4], fields, on_nonconvergence="ignore")[0].mean()) for o in options]
+        per_field = np.array([design_scores(model, o[4], fields, on_nonconvergence="ignore")[0] for o in options])
     else:  # a large field: the options' photos drawn from the prior (designs.drawn_scores)
-        means = drawn_scores(model, [o[4] for o in options], ranking_draws(grid.n_plots, samples)).mean(
-            axis=1).tolist()
-    scored = [(float(m), *o) for m, o in zip(means, options, strict=True)]
-    # best expected quality; ties to the larger design share (the simpler plan)
-    scored.sort(key=lambda s: (-round(s[0], 9), -s[1]))
+        per_field = drawn_scores(model, [o[4] for o in options], ranking_draws(grid.n_plots, samples))
+    means = per_field.mean(axis=1)
+    eligible = _clear_of_design(per_field, [o[0] for o in options], margin)
+    scored = [(float(m), *o) for m, o in zip(means.tolist(), options, strict=True)]
+    # best expected quality among the plans clear of the design; ties to the larger design
+    # share (the simpler plan)
+    ranked = sorted(range(len(scored)), key=lambda i: (not eligible[i], -round(scored[i][0], 9), -scored[i][1]))
+    scored = [scored[i] for i in ranked]
     top = scored[0]
     choice = SurveyChoice(top[1], top[2], top[3], top[4], top[5], top[0],
                           tuple((s[1], s[2], s[3], round(s[0], 6)) for s in scored))
@@ -293,6 +305,25 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     if len(_CHOICES) > _CHOICE_CACHE_SIZE:
         _CHOICES.popitem(last=False)
     return choice, values
+
+
+def _clear_of_design(per_field: np.ndarray, shares: list[float], margin: float) -> list[bool]:
+    """Which options may be flown: the best systematic design (share 1.0) always, another plan
+    only if its mean advantage over the design, field by field, exceeds ``margin`` standard
+    errors (every option when the portfolio has no design alone, or ``margin`` is 0)."""
+    if margin <= 0 or 1.0 not in shares:
+        return [True] * len(shares)
+    design = per_field[shares.index(1.0)]
+    n = per_field.shape[1]
+    out = []
+    for share, row in zip(shares, per_field, strict=True):
+        if share >= 1.0:
+            out.append(True)
+            continue
+        diff = row - design
+        se = float(diff.std(ddof=1)) / np.sqrt(n) if n > 1 else np.inf
+        out.append(bool(diff.mean() > margin * se))
+    return out
 
 
 def compile_large_field_kernels() -> None:
