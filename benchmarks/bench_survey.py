@@ -154,7 +154,7 @@ def main() -> None:
                         k = np.searchsorted(e, grid_e + 1e-9, side="right") - 1
                         mean_curve += np.nan_to_num(c[k], nan=0.0)
                     mean_curve /= len(s)
-                    hit = np.flatnonzero(mean_curve >= goal)
+                    hit = np.flatnonzero(mean_curve >= goal - 1e-9)  # the same map: the same mean, up to rounding
                     need = grid_e[hit[0]] if hit.size else float("nan")
                     print(f"{'':26s} energy survey needs for the lattice's 60 kJ map: {need / 1000:.1f} kJ "
                           f"({100 * need / 60_000:.0f} % of 60 kJ; target <= 85 %)", flush=True)

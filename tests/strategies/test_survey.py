@@ -85,6 +85,37 @@ def test_the_plan_uses_the_budget(field):
     assert len(plan.plots) > 5
 
 
+def test_edge_weights_mark_the_outer_two_plots_of_the_field():
+    from fieldscout.strategies.coverage import edge_weights
+
+    grid = fs.FieldGrid(6, 7)
+    w = edge_weights(grid, weight=2.0).reshape(6, 7)
+    assert (w[2:4, 2:5] == 1.0).all() and w[[0, 1, 4, 5]].min() == 2.0 and w[:, [0, 1, 5, 6]].min() == 2.0
+    mask = np.ones((6, 7), dtype=bool)
+    mask[:, :3] = False  # the field starts at column 3: its own edge is there
+    w = edge_weights(grid, mask, weight=2.0).reshape(6, 7)
+    assert (w[2:4, 3:5] == 2.0).all() and (w[:, :3] == 1.0).all()
+
+
+def test_edge_weight_draws_photos_to_the_margins(field):
+    from fieldscout.strategies.coverage import edge_weights
+
+    model, _ = field
+    g = model.grid
+    cm = energy_cost_model()
+    values = CoverageValues.from_posterior(model.posterior(), influence_extent(model))
+    plain = plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50)
+    # weight 1 everywhere is the unweighted objective, exactly
+    assert plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50,
+                         weights=np.ones(g.n_plots)) == plain
+    edged = plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50,
+                          weights=edge_weights(g, weight=3.0))
+    on_edge = edge_weights(g, weight=3.0) > 1
+    assert on_edge[list(edged.plots)].sum() > on_edge[list(plain.plots)].sum()
+    with pytest.raises(fs.InputError, match="weights"):
+        plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50, weights=np.ones(3))
+
+
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(energy=st.booleans(), budget_frac=st.floats(0.05, 1.0), seed=st.integers(0, 1000),
        noise=st.sampled_from([0.0, 0.2]))
@@ -121,7 +152,7 @@ def test_survey_reports_its_choice(field):
     model, truth = field
     res = run_mission(truth, model, "survey", "paper", 150.0)
     decided = res.summary["decided"]
-    assert set(decided) == {"design_share", "design", "objective", "expected_ces"}
+    assert set(decided) == {"design_share", "design", "objective", "expected_ces", "edge_weight"}
     assert 0.0 <= decided["design_share"] <= 1.0 and 0 < decided["expected_ces"] <= 1
 
 
@@ -142,9 +173,9 @@ def test_survey_margin_keeps_the_design_unless_a_plan_is_clearly_better(field):
     from fieldscout.strategies import Survey
 
     model, truth = field
-    plain = Survey(margin=0.0)
+    plain = Survey(beat_design_by=0.0)
     run_mission(truth, model, plain, "energy", 25_000.0)
-    strict = Survey(margin=1e6)
+    strict = Survey(beat_design_by=1e6)
     run_mission(truth, model, strict, "energy", 25_000.0)
     assert strict.choice_.share == 1.0 and strict.choice_.objective is None
     # the same portfolio was scored; only the rule between them differs
@@ -161,8 +192,10 @@ def test_bad_survey_settings():
         Survey(replan_every=0)
     with pytest.raises(fs.InputError, match="share"):
         Survey(shares=(1.5,))
-    with pytest.raises(fs.InputError, match="margin"):
-        Survey(margin=-1.0)
+    with pytest.raises(fs.InputError, match="beat_design_by"):
+        Survey(beat_design_by=-1.0)
+    with pytest.raises(fs.InputError, match="edge_weight"):
+        Survey(edge_weights=(-1.0,))
 
 
 def test_updated_coverage_values_match_a_fresh_computation(field):

@@ -59,7 +59,8 @@ from ..mrf.clamped import photo_value_windows
 from ..planning.ordering import polish_path
 
 __all__ = ["LARGE_FIELD_PLOTS", "OBJECTIVES", "REUSE_TOL", "TARGET_CANDIDATES", "CoverageValues", "Objective",
-           "RoutePlan", "objective_values", "plan_coverage", "route_budget", "thinned_candidates"]
+           "RoutePlan", "edge_weights", "objective_values", "plan_coverage", "route_budget",
+           "thinned_candidates"]
 
 Objective = Literal["coverage", "sectors"]
 OBJECTIVES: tuple[str, ...] = ("coverage", "sectors")
@@ -266,7 +267,7 @@ def _plot_value(m, best, sectors):
 
 
 @njit(cache=True)
-def _gain(t, plots, value, valid, side, now, best, sectors, scratch):
+def _gain(t, plots, value, valid, side, now, best, sectors, scratch, weight):
     g = 0.0
     for q in range(plots.shape[1]):
         if not valid[t, q]:
@@ -280,7 +281,7 @@ def _gain(t, plots, value, valid, side, now, best, sectors, scratch):
             scratch[u] = best[j, u]
         before = _plot_value(now[j], scratch, sectors)
         scratch[s] = a
-        g += _plot_value(now[j], scratch, sectors) - before
+        g += weight[j] * (_plot_value(now[j], scratch, sectors) - before)
     return g
 
 
@@ -320,7 +321,7 @@ def _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid):
 @njit(cache=True)
 def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plots, value, valid, side, xy,
             cand_r, cand_c, reach_r, reach_c, euclid, per_m, per_photo, budget, used, slots_left, sectors,
-            lazy=False):
+            weight, lazy=False):
     """Add photos by gain per share of resources while the route fits; returns the new route
     length, the budget used, the photos left and the gain added.
 
@@ -343,7 +344,7 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
     pos = np.empty(n, dtype=np.int64)
     for t in range(n):
         if not chosen[t]:
-            gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch)
+            gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch, weight)
             ins[t], pos[t] = _cheapest_insertion(route_x, route_y, length, has_end, xy[t, 0], xy[t, 1], euclid)
     stale = np.zeros(n, dtype=np.bool_)
     while slots_left > 0:
@@ -386,7 +387,7 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
             if chosen[t]:
                 continue
             if abs(cand_r[t] - cand_r[bi]) <= reach_r and abs(cand_c[t] - cand_c[bi]) <= reach_c:
-                gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch)
+                gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch, weight)
             x = xy[t, 0]
             y = xy[t, 1]
             if not stale[t]:
@@ -501,7 +502,7 @@ def objective_values(values: CoverageValues, photo_sets: Sequence[ArrayLike],
 
 def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel, *, budget: float, start: int,
                   launch: int, slots: int, objective: Objective = "coverage",
-                  committed: Sequence[int] = ()) -> RoutePlan:
+                  committed: Sequence[int] = (), weights: ArrayLike | None = None) -> RoutePlan:
     """Photos for the whole ``budget``, by greedy gain per resource share, in flight order.
 
     Parameters
@@ -518,6 +519,9 @@ def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel
     committed : plots
         Photos the plan keeps (a systematic design's rest), in their flight order; the route
         starts as them (as many as fit) and the greedy photos are inserted among them.
+    weights : array (N,), optional
+        What a correctly mapped plot counts for in the objective (default 1 everywhere), e.g.
+        more on the field's margins (:func:`edge_weights`).
     """
     if objective not in OBJECTIVES:
         raise InputError(f"unknown coverage objective {objective!r}; choose from {', '.join(OBJECTIVES)}")
@@ -552,15 +556,40 @@ def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel
         _take(index[plot], values.plots, values.value, values.valid, values.side, best)
     xy_all = grid.centres_m(cand) if cand.size else np.zeros((0, 2))
     cand_r, cand_c = np.divmod(cand, grid.cols)
+    if weights is None:
+        weight = np.ones(grid.n_plots)
+    else:
+        weight = np.ascontiguousarray(weights, dtype=np.float64)
+        if weight.shape != (grid.n_plots,) or not np.all(np.isfinite(weight)) or np.any(weight < 0):
+            raise InputError(f"weights must be {grid.n_plots} non-negative numbers, one per plot")
     reach_r, reach_c = values.half[0] * 2, values.half[1] * 2
     length, used, _, gain = _greedy(rx, ry, rid, length, has_end, chosen, best, values.now, values.plots,
                                     values.value, values.valid, values.side, xy_all, cand_r.astype(np.int64),
                                     cand_c.astype(np.int64), int(reach_r), int(reach_c), euclid,
                                     cost_model.budget_per_m, cost_model.budget_per_observation, float(budget), used,
-                                    int(slots) - len(keep), objective == "sectors", grid.n_plots > LARGE_FIELD_PLOTS)
+                                    int(slots) - len(keep), objective == "sectors", weight,
+                                    grid.n_plots > LARGE_FIELD_PLOTS)
     order = [int(cand[i]) for i in rid[1: length - (1 if has_end else 0)]]
     order = _shorten(grid, cost_model, start, order, launch)
     return RoutePlan(tuple(order), route_budget(grid, cost_model, start, order, launch), float(gain))
+
+
+def edge_weights(grid: FieldGrid, mask: ArrayLike | None = None, *, width: int = 2,
+                   weight: float = 1.5) -> NDArray[np.float64]:
+    """Plot weights for :func:`plan_coverage`: ``weight`` on the plots within ``width`` plots of
+    the field's edge (of the grid, or of ``mask``'s field where plots are outside it), 1 inside.
+
+    A photo near the edge informs fewer plots (its window is cut by the edge), so an objective
+    that counts every plot alike leaves the margins under-photographed, while pests and weeds
+    often come in from them."""
+    inside = np.ones(grid.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).reshape(grid.shape)
+    # a plot is on the margin when a cell off the grid or outside the field lies within
+    # ``width`` rows and columns of it (on the paper's grid: the outer two rows and columns)
+    outside = np.ones((grid.rows + 2 * width, grid.cols + 2 * width), dtype=bool)
+    outside[width: width + grid.rows, width: width + grid.cols] = ~inside
+    near = _box_dilate(outside, width, width)[width: width + grid.rows, width: width + grid.cols]
+    out = np.where(inside & near, float(weight), 1.0)
+    return out.ravel()
 
 
 def _shorten(grid: FieldGrid, cost_model: CostModel, start: int, plots: list[int], launch: int) -> list[int]:

@@ -16,12 +16,13 @@ bound (the exact per-step choice on only 25-30 % of the steps, CES 0.014-0.028 l
 is ``slack_factor`` times the change of the max-marginals in the plot's disk since its gain was
 computed (photographed plots left out: they add nothing to any gain): measured over greedy
 missions on M1 and M2, a gain rises by at most 1.3 times that sum, and by more than half of it on
-0.1 % of the plot-steps. The default 0.1 trades exactness for speed: about 25 gain evaluations a
-step instead of the earlier 110-150 (with 0.5: 98-99 % of steps agree, 35-50 evaluations); the
-figures, agreement and CES before/after are in ``benchmarks/bench_campaign.py`` and its
-report. ``"incremental"`` recomputes every plot within reach of a max-marginal that moved by
-1 % (:func:`~fieldscout.quality.update_expected_gain`, the earlier behaviour), ``"full"`` the
-whole map every step (the exact reference).
+0.1 % of the plot-steps. The default 0.2 trades exactness for speed: about 36 gain evaluations a
+step (3,932 in a 110-photo mission) instead of the earlier 110-150 (0.1: about 25; 0.5: 98-99 %
+of steps agree, 35-50 evaluations), chosen because it kept M2 greedy's CES within its standard
+error of the earlier refresh; the figures, agreement and CES before/after are in
+``benchmarks/bench_campaign.py`` and its report. ``"incremental"`` recomputes every plot within
+reach of a max-marginal that moved by 1 % (:func:`~fieldscout.quality.update_expected_gain`, the
+earlier behaviour), ``"full"`` the whole map every step (the exact reference).
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ rule that picks the best systematic design, :func:`~fieldscout.strategies.design
 
 The plan with the highest expected quality is flown, but a plan other than the best systematic
 design is flown only when its paired advantage over that design on the ranking fields exceeds
-``margin`` standard errors: with 16 fields a small advantage is as often noise as not (on 30
+``beat_design_by`` standard errors: with 16 fields a small advantage is as often noise as not (on 30
 fields of the paper's M1 at 1000 m the plain rule lost 0.006 ± 0.003 against the design). Its
 design part is kept all flight long; the
 chosen part is re-planned from the current beliefs every ``replan_every`` photos (and when the
@@ -52,6 +52,7 @@ from .coverage import (
     REUSE_TOL,
     CoverageValues,
     RoutePlan,
+    edge_weights,
     plan_coverage,
     route_budget,
     thinned_candidates,
@@ -60,7 +61,6 @@ from .designs import (
     _model_key,
     _sampled_fields,
     best_design,
-    design_scores,
     drawn_scores,
     prior_posterior,
     ranking_draws,
@@ -82,6 +82,7 @@ class SurveyChoice:
     plots: tuple[int, ...]
     expected_ces: float
     candidates: tuple[tuple[float, str | None, str | None, float], ...]
+    edge_weight: float = 1.0
 
 
 _CHOICES: OrderedDict[tuple, SurveyChoice] = OrderedDict()
@@ -101,9 +102,10 @@ class Survey(StrategyBase):
     replan_every : int
         Re-plan the chosen photos after this many photos (at least; see ``max_replans``).
     max_replans : int
-        At most about this many re-plans in a mission: with many photos planned (a dense survey
-        under the paper's cost model) the re-plans are spaced further apart, so that the whole
-        mission's deciding stays within a second of CPU on the paper's field.
+        At most about this many re-plans in a mission (surprises aside): with many photos
+        planned (a dense survey under the paper's cost model) the re-plans are spaced further
+        apart, so that the whole mission's deciding stays within a second of CPU on the paper's
+        field.
     surprise : float
         Also re-plan when the mean |seen - expected| class difference since the last plan
         exceeds this (after at least two photos).
@@ -113,17 +115,27 @@ class Survey(StrategyBase):
         When the mission learns its prior, the portfolio (scored under a prior that is only a
         guess) is skipped: the best systematic design for this share of the budget is flown
         first, and the rest is planned against the prior learned from its photos.
-    margin : float
+    beat_design_by : float
         Leave the best systematic design (share 1.0) only for a plan whose mean advantage over
         it, field by field on the ranking fields, exceeds this many standard errors of that
         mean (0: the plan with the best mean, whatever its margin).
+    edge_weights : sequence of float
+        What a plot within two plots of the field's edge counts for in the coverage objective
+        (:func:`~fieldscout.strategies.coverage.edge_weights`; 1: like any other plot), one
+        coverage plan per weight in the portfolio.
+    keep_edges : bool
+        Fly a plan other than the best systematic design only if it is also expected to map the
+        field's margins (the outer two plots) at least as well as that design: pests and weeds
+        often come in from the margins, and a coverage objective that counts every plot alike
+        under-photographs them (a photo there informs fewer plots).
     """
 
     name = "survey"
 
     def __init__(self, shares: tuple[float, ...] = (1.0, 0.7, 0.0), objectives: tuple[str, ...] = OBJECTIVES,
                  replan_every: int = 8, max_replans: int = 12, surprise: float = 1.0, samples: int = 16,
-                 learning_share: float = 0.5, margin: float = 1.0):
+                 learning_share: float = 0.5, beat_design_by: float = 1.0,
+                 edge_weights: tuple[float, ...] = (1.0, 1.5), keep_edges: bool = True):
         self.shares = tuple(check_number(s, "share", minimum=0.0, maximum=1.0) for s in shares)
         if not self.shares:
             raise InputError("survey needs at least one design share")
@@ -139,7 +151,11 @@ class Survey(StrategyBase):
         self.samples = check_integer(samples, "samples", minimum=1)
         self.learning_share = check_number(learning_share, "learning_share", minimum=0.0, maximum=1.0,
                                            include_minimum=False)
-        self.margin = check_number(margin, "margin", minimum=0.0)
+        self.beat_design_by = check_number(beat_design_by, "beat_design_by", minimum=0.0)
+        self.edge_weights = tuple(check_number(w, "edge_weight", minimum=0.0) for w in edge_weights)
+        if not self.edge_weights:
+            raise InputError("survey needs at least one edge weight (1.0: the plain objective)")
+        self.keep_edges = bool(keep_edges)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, view: MissionView) -> None:
@@ -161,7 +177,7 @@ class Survey(StrategyBase):
         if c is None:
             return {}
         return {"design_share": c.share, "design": c.design, "objective": c.objective,
-                "expected_ces": round(c.expected_ces, 6)}
+                "expected_ces": round(c.expected_ces, 6), "edge_weight": c.edge_weight}
 
     # ------------------------------------------------------------------ decisions
     def next_plots(self, view: MissionView) -> list[int]:
@@ -183,13 +199,14 @@ class Survey(StrategyBase):
             plan = list(chosen.plots)
             self.in_design_ = True  # flown whole: no re-plan until it is done
         elif self.choice_ is None:
-            self.choice_, values = _choose(view, self.shares, self.objectives, self.samples, self.margin)
+            self.choice_, values = _choose(view, self.shares, self.objectives, self.samples, self.beat_design_by,
+                                           self.edge_weights, self.keep_edges)
             if values is not None and view.grid.n_plots > LARGE_FIELD_PLOTS:
                 # a large field's first re-plan updates these where the photos moved the beliefs
                 self.values_ = (view.posterior, values)
             self.committed_ = list(self.choice_.committed)
             plan = list(self.choice_.plots)
-            self.cadence_ = max(self.replan_every, -(-len(plan) // self.max_replans))
+            self.cadence_ = self._cadence(len(plan))
         else:
             self.in_design_ = False
             plan = self._replan(view)
@@ -217,9 +234,19 @@ class Survey(StrategyBase):
         self.values_ = (post, values)
         plan = plan_coverage(values, view.grid, view.cost_model, budget=view.remaining_budget, start=view.position,
                              launch=view.launch, slots=view.left_to_observe,
-                             objective=self.choice_.objective, committed=committed)  # type: ignore[arg-type]
-        self.cadence_ = max(self.replan_every, -(-len(plan.plots) // self.max_replans))
+                             objective=self.choice_.objective, committed=committed,  # type: ignore[arg-type]
+                             weights=_weights(view.grid, view.model, self.choice_.edge_weight))
+        self.cadence_ = self._cadence(len(plan.plots))
         return list(plan.plots)
+
+    def _cadence(self, planned: int) -> int:
+        """Photos until the next re-plan: the plan's photos spread over the re-plans still
+        allowed (``max_replans`` in the whole mission), at least ``replan_every``. Spreading the
+        plan over ``max_replans`` afresh at each re-plan gave 20-25 re-plans instead of 12 (the
+        plan shrinks, and so does the spacing) and about twice the mission's CPU, with no CES
+        to show for it."""
+        left = max(self.max_replans - self.replans, 1)
+        return max(self.replan_every, -(-planned // left))
 
     def observed(self, view: MissionView, plot: int, observed: int, expected: int) -> bool:
         assert self.choice_ is not None
@@ -233,18 +260,25 @@ class Survey(StrategyBase):
 
 
 def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tuple[str, ...],
-                  samples: int, margin: float = 1.0) -> SurveyChoice:
+                  samples: int, beat_design_by: float = 1.0, weights_tried: tuple[float, ...] = (1.0,),
+                  keep_edges: bool = False) -> SurveyChoice:
     """The portfolio choice before take-off (cached per model, budget, start and limits)."""
-    return _choose(view, shares, objectives, samples, margin)[0]
+    return _choose(view, shares, objectives, samples, beat_design_by, weights_tried, keep_edges)[0]
+
+
+def _weights(grid: FieldGrid, model: Any, edge_weight: float) -> np.ndarray | None:
+    return None if edge_weight == 1.0 else edge_weights(grid, model.mask, weight=edge_weight)
 
 
 def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str, ...],
-            samples: int, margin: float = 1.0) -> tuple[SurveyChoice, CoverageValues | None]:
+            samples: int, beat_design_by: float = 1.0, weights_tried: tuple[float, ...] = (1.0,),
+            keep_edges: bool = False) -> tuple[SurveyChoice, CoverageValues | None]:
     """:func:`choose_survey`, with the coverage values it computed (None when cached)."""
     model, cm = view.model, view.cost_model
     camera = None if view.camera is None else view.camera.tobytes()
     key = (_model_key(model), cm, round(float(view.remaining_budget), 9), view.position, view.launch,
-           view.left_to_observe, shares, objectives, samples, float(margin), camera,
+           view.left_to_observe, shares, objectives, samples, float(beat_design_by), weights_tried, keep_edges,
+           camera,
            hashlib.sha256(np.packbits(view.observed_mask()).tobytes()).hexdigest())
     if key in _CHOICES:
         _CHOICES.move_to_end(key)
@@ -265,10 +299,10 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
         else:
             designs.append((share, None, ()))
     values: CoverageValues | None = None
-    options: list[tuple[float, str | None, str | None, tuple[int, ...], tuple[int, ...]]] = []
+    options: list[tuple[float, str | None, str | None, tuple[int, ...], tuple[int, ...], float]] = []
     for share, design_name, committed in designs:
         if share >= 1.0:
-            options.append((1.0, design_name, None, committed, committed))
+            options.append((1.0, design_name, None, committed, committed, 1.0))
             continue
         if values is None:
             keep = np.concatenate([np.asarray(d[2], dtype=np.int64) for d in designs if d[0] < 1.0] + [
@@ -277,20 +311,30 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             values = CoverageValues.from_posterior(view.posterior, influence_extent(model), cands,
                                                    outcome_likelihoods=view.camera)
         for objective in objectives:
-            plan: RoutePlan = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch, slots=slots,
-                                            objective=objective, committed=committed)  # type: ignore[arg-type]
-            # the committed photos are flown in the plan's order; keep those the plan kept
-            in_design = set(committed)
-            kept = tuple(p for p in plan.plots if p in in_design)
-            options.append((share, design_name, objective, kept, plan.plots))
-    for *_, plots in options:
-        assert route_budget(grid, cm, start, plots, launch) <= budget + 1e-6
+            for weight in weights_tried:
+                plan: RoutePlan = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch,
+                                                slots=slots, objective=objective,  # type: ignore[arg-type]
+                                                committed=committed, weights=_weights(grid, model, weight))
+                # the committed photos are flown in the plan's order; keep those the plan kept
+                in_design = set(committed)
+                kept = tuple(p for p in plan.plots if p in in_design)
+                options.append((share, design_name, objective, kept, plan.plots, float(weight)))
+    for o in options:
+        assert route_budget(grid, cm, start, o[4], launch) <= budget + 1e-6
+    shares_of = [o[0] for o in options]
     if fields is not None:
-        per_field = np.array([design_scores(model, o[4], fields, on_nonconvergence="ignore")[0] for o in options])
+        edge = edge_weights_mask(grid, model.mask)
+        both = np.array([_expected_ces(model, o[4], fields, edge) for o in options])  # (options, 2, fields)
+        per_field = both[:, 0]
+        eligible = _clear_of_design(per_field, shares_of, beat_design_by)
+        if keep_edges and 1.0 in shares_of:
+            design_edge = both[shares_of.index(1.0), 1].mean()
+            eligible = [e and (s >= 1.0 or both[i, 1].mean() >= design_edge - 1e-9)
+                        for i, (e, s) in enumerate(zip(eligible, shares_of, strict=True))]
     else:  # a large field: the options' photos drawn from the prior (designs.drawn_scores)
         per_field = drawn_scores(model, [o[4] for o in options], ranking_draws(grid.n_plots, samples))
+        eligible = _clear_of_design(per_field, shares_of, beat_design_by)
     means = per_field.mean(axis=1)
-    eligible = _clear_of_design(per_field, [o[0] for o in options], margin)
     scored = [(float(m), *o) for m, o in zip(means.tolist(), options, strict=True)]
     # best expected quality among the plans clear of the design; ties to the larger design
     # share (the simpler plan)
@@ -298,13 +342,33 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     scored = [scored[i] for i in ranked]
     top = scored[0]
     choice = SurveyChoice(top[1], top[2], top[3], top[4], top[5], top[0],
-                          tuple((s[1], s[2], s[3], round(s[0], 6)) for s in scored))
+                          tuple((s[1], s[2], s[3], round(s[0], 6)) for s in scored), top[6])
     log.info("survey: %s (share %.1f, %s), expected CES %.4f; portfolio %s", choice.design, choice.share,
              choice.objective, choice.expected_ces, choice.candidates)
     _CHOICES[key] = choice
     if len(_CHOICES) > _CHOICE_CACHE_SIZE:
         _CHOICES.popitem(last=False)
     return choice, values
+
+
+def edge_weights_mask(grid: FieldGrid, mask: np.ndarray) -> np.ndarray:
+    """The field's margin: the plots within two plots of its edge (:func:`edge_weights`)."""
+    return (edge_weights(grid, mask, weight=2.0) > 1.0) & mask
+
+
+def _expected_ces(model: Any, plots: tuple[int, ...], fields: np.ndarray, edge: np.ndarray) -> np.ndarray:
+    """Per sampled field, the expected CES of the map given the true classes of ``plots``, over
+    the whole field (as :func:`~fieldscout.strategies.designs.design_scores`) and over ``edge``:
+    shape (2, fields)."""
+    t = fields.reshape(fields.shape[0], -1)
+    p = np.asarray(plots, dtype=np.int64)
+    inside = model.mask
+    out = np.empty((2, t.shape[0]))
+    for i, f in enumerate(t):
+        mm = model.posterior((p, f[p].astype(np.int64)), on_nonconvergence="ignore").max_marginals()
+        out[0, i] = mm[inside].sum() / inside.sum()
+        out[1, i] = mm[edge].mean() if edge.any() else 1.0
+    return out
 
 
 def _clear_of_design(per_field: np.ndarray, shares: list[float], margin: float) -> list[bool]:
