@@ -74,12 +74,18 @@ def test_coverage_plans_fit_the_budget_and_the_photo_limit(rows, cols, energy, b
     assert again == plan
 
 
+def _energy_plan(model, **options):
+    """A 15 kJ coverage plan from plot 0 on the prior's values."""
+    values = CoverageValues.from_posterior(model.posterior(), influence_extent(model))
+    return plan_coverage(values, model.grid, energy_cost_model(), budget=15_000.0, start=0, launch=0, slots=50,
+                         **options)
+
+
 def test_the_plan_uses_the_budget(field):
     model, _ = field
     g = model.grid
     cm = energy_cost_model()
-    values = CoverageValues.from_posterior(model.posterior(), influence_extent(model))
-    plan = plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50)
+    plan = _energy_plan(model)
     # no further photo would fit: the cheapest addition costs at least one photo and a hop
     assert 15_000.0 - plan.budget_used < cm.budget_per_observation + 2 * cm.budget_per_m * g.plot_size_m * 2
     assert len(plan.plots) > 5
@@ -102,18 +108,14 @@ def test_edge_weight_draws_photos_to_the_margins(field):
 
     model, _ = field
     g = model.grid
-    cm = energy_cost_model()
-    values = CoverageValues.from_posterior(model.posterior(), influence_extent(model))
-    plain = plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50)
+    plain = _energy_plan(model)
     # weight 1 everywhere is the unweighted objective, exactly
-    assert plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50,
-                         weights=np.ones(g.n_plots)) == plain
-    edged = plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50,
-                          weights=edge_weights(g, weight=3.0))
+    assert _energy_plan(model, weights=np.ones(g.n_plots)) == plain
+    edged = _energy_plan(model, weights=edge_weights(g, weight=3.0))
     on_edge = edge_weights(g, weight=3.0) > 1
     assert on_edge[list(edged.plots)].sum() > on_edge[list(plain.plots)].sum()
     with pytest.raises(fs.InputError, match="weights"):
-        plan_coverage(values, g, cm, budget=15_000.0, start=0, launch=0, slots=50, weights=np.ones(3))
+        _energy_plan(model, weights=np.ones(3))
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -181,6 +183,27 @@ def test_survey_margin_keeps_the_design_unless_a_plan_is_clearly_better(field):
     # the same portfolio was scored; only the rule between them differs
     assert sorted(strict.choice_.candidates) == sorted(plain.choice_.candidates)
     assert plain.choice_.expected_ces == pytest.approx(max(c[3] for c in plain.choice_.candidates), abs=1e-6)
+
+
+@pytest.mark.parametrize("budget", [15_000.0, 25_000.0])
+def test_survey_never_expects_to_map_the_margins_worse_than_the_design(field, budget):
+    from fieldscout.strategies import Survey
+    from fieldscout.strategies.designs import _model_key, _sampled_fields, best_design
+    from fieldscout.strategies.survey import _expected_ces, edge_weights_mask
+
+    model, truth = field
+    strict, loose = Survey(), Survey(keep_edges=False)
+    res = run_mission(truth, model, strict, "energy", budget)
+    run_mission(truth, model, loose, "energy", budget)
+    fields = _sampled_fields(model, _model_key(model), strict.samples, 0)
+    edge = edge_weights_mask(model.grid, model.mask)
+    design = best_design(model, energy_cost_model(), budget, res.launch, res.launch, int(0.5 * model.grid.n_plots),
+                         samples=strict.samples)
+    # the chosen plan's margins are expected to be mapped no worse than the design's
+    chosen = _expected_ces(model, strict.choice_.plots, fields, edge)[1].mean()
+    assert chosen >= _expected_ces(model, tuple(design.plots), fields, edge)[1].mean() - 1e-9
+    # the rule only removes options: the loose choice is expected at least as good overall
+    assert loose.choice_.expected_ces >= strict.choice_.expected_ces - 1e-12
 
 
 def test_bad_survey_settings():
