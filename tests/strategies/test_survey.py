@@ -206,6 +206,24 @@ def test_survey_never_expects_to_map_the_margins_worse_than_the_design(field, bu
     assert loose.choice_.expected_ces >= strict.choice_.expected_ces - 1e-12
 
 
+def test_a_learning_survey_flies_a_dense_design_whole(field):
+    from fieldscout.strategies import Survey
+
+    model, truth = field
+    fixed, learning = Survey(shares=(1.0,)), Survey(shares=(1.0,))
+    plain = run_mission(truth, model, fixed, "paper", 300.0)
+    assert plain.summary["observations"] == model.grid.n_plots // 2  # the design reaches the photo limit
+    learned = run_mission(truth, model, learning, "paper", 300.0, learn=True)
+    # the design alone, whole, in both: learning changes the map, not the photos
+    assert learning.choice_.share == 1.0 and learning.choice_.objective is None
+    assert learned.path == plain.path and learned.summary["replans"] == 0
+    # where the budget binds before the photo limit, or the portfolio prefers a plan of its
+    # own, a learning mission first flies part of a design to learn the prior from
+    for survey, cost_model, budget in ((Survey(shares=(1.0,)), "energy", 15_000.0), (Survey(), "paper", 300.0)):
+        run_mission(truth, model, survey, cost_model, budget, learn=True)
+        assert survey.choice_.share == survey.learning_share
+
+
 def test_bad_survey_settings():
     from fieldscout.strategies import Survey
 

@@ -183,7 +183,30 @@ class Survey(StrategyBase):
     def next_plots(self, view: MissionView) -> list[int]:
         if view.left_to_observe <= 0:
             return []
-        if self.choice_ is None and view.learning:
+        if self.choice_ is None:
+            plan = self._take_off(view)
+        else:
+            self.in_design_ = False
+            plan = self._replan(view)
+        self.since_plan_ = 0
+        self.deviation_ = 0.0
+        if plan:
+            self.episodes_ += 1
+        return plan
+
+    def _take_off(self, view: MissionView) -> list[int]:
+        """The first plan: the portfolio's choice, or, when the mission learns its prior, a
+        design for part of the budget whose photos the prior is learned from."""
+        choice, values = _choose(view, self.shares, self.objectives, self.samples, self.beat_design_by,
+                                 self.edge_weights, self.keep_edges)
+        # a learning mission flies the portfolio's choice only where it is the design alone and
+        # photographs up to the sampling limit (dense photos: the paper's cost model from ~1000 m
+        # on 17 x 25); learning then only sharpens the map. On 30 M1 fields mapped from beta = 1
+        # at 1500 m, half a design and a coverage plan against the learned prior mapped
+        # 0.008 +- 0.004 worse than the design with learning. Where the budget binds (real fields
+        # at 60 kJ) the spread half design and the plan against the learned prior did better.
+        dense = choice.share >= 1.0 and len(choice.plots) >= view.left_to_observe
+        if view.learning and not dense:
             # the prior at take-off is a guess: fly a systematic design for part of the budget
             # first (it spreads the photos the prior is learned from), then plan the rest
             # against the prior learned from them
@@ -196,25 +219,15 @@ class Survey(StrategyBase):
             self.choice_ = SurveyChoice(share, chosen.name, objective, (), tuple(chosen.plots),
                                         float(chosen.expected_ces), ())
             self.committed_ = []
-            plan = list(chosen.plots)
             self.in_design_ = True  # flown whole: no re-plan until it is done
-        elif self.choice_ is None:
-            self.choice_, values = _choose(view, self.shares, self.objectives, self.samples, self.beat_design_by,
-                                           self.edge_weights, self.keep_edges)
-            if values is not None and view.grid.n_plots > LARGE_FIELD_PLOTS:
-                # a large field's first re-plan updates these where the photos moved the beliefs
-                self.values_ = (view.posterior, values)
-            self.committed_ = list(self.choice_.committed)
-            plan = list(self.choice_.plots)
-            self.cadence_ = self._cadence(len(plan))
-        else:
-            self.in_design_ = False
-            plan = self._replan(view)
-        self.since_plan_ = 0
-        self.deviation_ = 0.0
-        if plan:
-            self.episodes_ += 1
-        return plan
+            return list(chosen.plots)
+        self.choice_ = choice
+        if values is not None and view.grid.n_plots > LARGE_FIELD_PLOTS:
+            # a large field's first re-plan updates these where the photos moved the beliefs
+            self.values_ = (view.posterior, values)
+        self.committed_ = list(choice.committed)
+        self.cadence_ = self._cadence(len(choice.plots))
+        return list(choice.plots)
 
     def _replan(self, view: MissionView) -> list[int]:
         observed = view.observed_mask()
