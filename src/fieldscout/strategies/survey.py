@@ -10,17 +10,23 @@ rule that picks the best systematic design, :func:`~fieldscout.strategies.design
   the design spreads the photos evenly, the completion puts the rest where they tell most;
 * photos chosen by the coverage objective alone.
 
-The plan with the highest expected quality is flown, but a plan other than the best systematic
-design is flown only when its paired advantage over that design on the ranking fields exceeds
-``beat_design_by`` standard errors: with 16 fields a small advantage is as often noise as not (on 30
-fields of the paper's M1 at 1000 m the plain rule lost 0.006 ± 0.003 against the design). Its
-design part is kept all flight long; the
-chosen part is re-planned from the current beliefs every ``replan_every`` photos (and when the
-photos depart from what was expected by more than ``surprise`` classes on average), with the
-budget and photos then left: that is where the photos seen so far pay, by placing the rest where
-the map is still uncertain. When the mission learns the field, the re-plans use the re-estimated
-prior. Because the best systematic design is one of the candidates, the plan flown is expected to
-map at least as well as that design (up to the noise of the ranking fields).
+The plan with the highest expected quality is flown, with two rules in favour of the best
+systematic design (the simpler plan, and the honest baseline): another plan is flown only when
+its paired advantage over the design on the ranking fields exceeds ``beat_design_by`` standard
+errors (with 16 fields a small advantage is often noise), and, with ``keep_edges``, only when it
+is also expected to map the field's margins (the outer two plots) at least as well. Each coverage
+plan is in the portfolio once per weight of ``edge_weights`` on those margins: counting every plot
+alike under-photographs them, since a photo near the edge informs fewer plots.
+
+The design part is kept all flight long; the chosen part is re-planned from the current beliefs
+about ``max_replans`` times a mission (every ``replan_every`` photos at least) and when the photos
+depart from what was expected by more than ``surprise`` classes on average, with the budget and
+photos then left: that is where the photos seen so far pay, by placing the rest where the map is
+still uncertain. When the mission learns the field, the re-plans use the re-estimated prior, and
+the take-off plan is a systematic design for part of the budget (the prior at take-off is a
+guess), unless the portfolio keeps a design that reaches the photo limit (dense photos), which
+is then flown whole. Because the best systematic design is one of the candidates, the plan flown
+is expected to map at least as well as that design (up to the noise of the ranking fields).
 
 On a large field (above :data:`~fieldscout.strategies.coverage.LARGE_FIELD_PLOTS` plots, e.g.
 a 100 ha field of 333 x 333 plots) the same plan is made within about a second per decision:
