@@ -7,19 +7,9 @@ learned prior, a noisy camera and K = 3 have flown.
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
+from ..conftest import compiled_after_warm_up
 
-SCRIPT = r"""
-import json
-import fieldscout as fs
-from fieldscout.mission import Mission, NoisySensor
-from fieldscout.mission.warmup import compile_kernels, compiled_signatures as signatures
-from fieldscout.strategies import STRATEGIES
-
-compile_kernels()
-before = signatures()
+FLIGHTS = """
 for k in (4, 3):
     model = fs.mrf.m1(fs.FieldGrid(7, 9), n_classes=k)
     truth = model.sample(1, seed=1)[0]
@@ -29,14 +19,9 @@ for k in (4, 3):
                 Mission(strategy, {}, cost_model, budget, seed=2, learn=learn).fly(model, truth)
     noisy = NoisySensor.symmetric(truth, k, 0.1, seed=3)
     Mission("survey", {}, "energy", 6000.0, seed=2, learn=True).fly(model, truth, sensor=noisy)
-after = signatures()
-new = {f: sorted(set(s) - set(before.get(f, []))) for f, s in after.items()}
-print(json.dumps({f: s for f, s in new.items() if s}))
 """
 
 
 def test_no_kernel_is_compiled_after_the_warm_up():
-    out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr
-    new = json.loads(out.stdout.strip().splitlines()[-1])
+    new = compiled_after_warm_up(FLIGHTS)
     assert new == {}, f"compiled during missions, not by compile_kernels: {new}"

@@ -17,6 +17,8 @@ from fieldscout.strategies.coverage import (
     thinned_candidates,
 )
 
+from ..conftest import compiled_after_warm_up
+
 
 @pytest.fixture(scope="module")
 def big():
@@ -109,31 +111,15 @@ def test_survey_mission_on_a_large_field(big, cost_model, budget):
     assert 0 < decided["expected_ces"] < 1 and 0.0 <= decided["design_share"] <= 1.0
 
 
-LARGE_SCRIPT = r"""
-import json
-import fieldscout as fs
-from fieldscout.mission import Mission, NoisySensor
-from fieldscout.mission.warmup import compile_kernels, compiled_signatures as signatures
-
-compile_kernels()
-before = signatures()
+LARGE_FLIGHTS = """
 model = fs.mrf.m2(fs.FieldGrid(55, 50))
 truth = model.sample(1, seed=1, sweeps=20)[0]
 for cost_model, budget in (("paper", 150.0), ("energy", 12000.0)):
     Mission("survey", {}, cost_model, budget, seed=2).fly(model, truth)
 Mission("survey", {}, "energy", 12000.0, seed=2).fly(model, truth, sensor=NoisySensor.symmetric(truth, 4, 0.1, seed=3))
-after = signatures()
-new = {f: sorted(set(s) - set(before.get(f, []))) for f, s in after.items()}
-print(json.dumps({f: s for f, s in new.items() if s}))
 """
 
 
 def test_a_large_field_compiles_nothing_after_the_warm_up():
-    import json
-    import subprocess
-    import sys
-
-    out = subprocess.run([sys.executable, "-c", LARGE_SCRIPT], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr
-    new = json.loads(out.stdout.strip().splitlines()[-1])
+    new = compiled_after_warm_up(LARGE_FLIGHTS)
     assert new == {}, f"compiled during a large-field mission, not by compile_kernels: {new}"
