@@ -27,6 +27,7 @@ from fieldscout.costs import energy_cost_model, paper_cost_model
 from fieldscout.mission import default_launch, run_mission
 from fieldscout.strategies import StrategyBase
 from fieldscout.strategies import designs as D
+from fieldscout.strategies.coverage import edge_mask
 
 CASES = [(paper_cost_model(), b) for b in (600.0, 1000.0, 1500.0, 4500.0)] + \
         [(energy_cost_model(), b) for b in (20_000.0, 40_000.0, 60_000.0)]
@@ -52,8 +53,7 @@ class FixedPlan(StrategyBase):
 
 def ring_mask(grid: fs.FieldGrid, width: int = 2) -> np.ndarray:
     """The outer ``width`` plots of the field, where weeds often enter from the margins."""
-    r, c = np.divmod(np.arange(grid.n_plots), grid.cols)
-    return (r < width) | (c < width) | (r >= grid.rows - width) | (c >= grid.cols - width)
+    return edge_mask(grid, width=width)
 
 
 def mean_se(x: np.ndarray) -> str:

@@ -25,6 +25,7 @@ import numpy as np
 
 import fieldscout as fs
 from fieldscout.mission import NoisySensor, run_mission
+from fieldscout.strategies.coverage import edge_mask
 
 PAPER_BUDGETS = (600.0, 1000.0, 1500.0, 4500.0)
 ENERGY_BUDGETS = (20_000.0, 40_000.0, 60_000.0)
@@ -33,8 +34,8 @@ FIELD_SEED = 20_261_214  # fields never used to tune the strategy's settings (th
 
 
 def ring_mask(grid: fs.FieldGrid, width: int = 2) -> np.ndarray:
-    r, c = np.divmod(np.arange(grid.n_plots), grid.cols)
-    return (r < width) | (c < width) | (r >= grid.rows - width) | (c >= grid.cols - width)
+    """The outer ``width`` plots of the field, where weeds often enter from the margins."""
+    return edge_mask(grid, width=width)
 
 
 def wrong_prior(model_name: str, grid: fs.FieldGrid) -> fs.mrf.PairwiseMRF:

@@ -188,20 +188,20 @@ def test_survey_margin_keeps_the_design_unless_a_plan_is_clearly_better(field):
 @pytest.mark.parametrize("budget", [15_000.0, 25_000.0])
 def test_survey_never_expects_to_map_the_margins_worse_than_the_design(field, budget):
     from fieldscout.strategies import Survey
-    from fieldscout.strategies.designs import _model_key, _sampled_fields, best_design
-    from fieldscout.strategies.survey import _expected_ces, edge_weights_mask
+    from fieldscout.strategies.coverage import edge_mask
+    from fieldscout.strategies.designs import _model_key, _sampled_fields, best_design, expected_scores
 
     model, truth = field
     strict, loose = Survey(), Survey(keep_edges=False)
     res = run_mission(truth, model, strict, "energy", budget)
     run_mission(truth, model, loose, "energy", budget)
     fields = _sampled_fields(model, _model_key(model), strict.samples, 0)
-    edge = edge_weights_mask(model.grid, model.mask)
+    edge = edge_mask(model.grid, model.mask)
     design = best_design(model, energy_cost_model(), budget, res.launch, res.launch, int(0.5 * model.grid.n_plots),
                          samples=strict.samples)
     # the chosen plan's margins are expected to be mapped no worse than the design's
-    chosen = _expected_ces(model, strict.choice_.plots, fields, edge)[1].mean()
-    assert chosen >= _expected_ces(model, tuple(design.plots), fields, edge)[1].mean() - 1e-9
+    chosen = expected_scores(model, strict.choice_.plots, fields, edge, on_nonconvergence="ignore")[1].mean()
+    assert chosen >= expected_scores(model, design.plots, fields, edge, on_nonconvergence="ignore")[1].mean() - 1e-9
     # the rule only removes options: the loose choice is expected at least as good overall
     assert loose.choice_.expected_ces >= strict.choice_.expected_ces - 1e-12
 

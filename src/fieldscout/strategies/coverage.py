@@ -59,7 +59,7 @@ from ..mrf.clamped import photo_value_windows
 from ..planning.ordering import polish_path
 
 __all__ = ["LARGE_FIELD_PLOTS", "OBJECTIVES", "REUSE_TOL", "TARGET_CANDIDATES", "CoverageValues", "Objective",
-           "RoutePlan", "edge_weights", "objective_values", "plan_coverage", "route_budget",
+           "RoutePlan", "edge_mask", "edge_weights", "objective_values", "plan_coverage", "route_budget",
            "thinned_candidates"]
 
 Objective = Literal["coverage", "sectors"]
@@ -574,22 +574,26 @@ def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel
     return RoutePlan(tuple(order), route_budget(grid, cost_model, start, order, launch), float(gain))
 
 
+def edge_mask(grid: FieldGrid, mask: ArrayLike | None = None, *, width: int = 2) -> NDArray[np.bool_]:
+    """The field's margins, flat (N,): the plots inside the field with a cell off the grid or
+    outside the field (``mask``) within ``width`` rows and columns (on a whole grid: its outer
+    ``width`` rows and columns)."""
+    inside = np.ones(grid.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).reshape(grid.shape)
+    outside = np.ones((grid.rows + 2 * width, grid.cols + 2 * width), dtype=bool)
+    outside[width: width + grid.rows, width: width + grid.cols] = ~inside
+    near = _box_dilate(outside, width, width)[width: width + grid.rows, width: width + grid.cols]
+    return (inside & near).ravel()
+
+
 def edge_weights(grid: FieldGrid, mask: ArrayLike | None = None, *, width: int = 2,
-                   weight: float = 1.5) -> NDArray[np.float64]:
-    """Plot weights for :func:`plan_coverage`: ``weight`` on the plots within ``width`` plots of
-    the field's edge (of the grid, or of ``mask``'s field where plots are outside it), 1 inside.
+                 weight: float = 1.5) -> NDArray[np.float64]:
+    """Plot weights for :func:`plan_coverage`: ``weight`` on the field's margins
+    (:func:`edge_mask`), 1 elsewhere.
 
     A photo near the edge informs fewer plots (its window is cut by the edge), so an objective
     that counts every plot alike leaves the margins under-photographed, while pests and weeds
     often come in from them."""
-    inside = np.ones(grid.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).reshape(grid.shape)
-    # a plot is on the margin when a cell off the grid or outside the field lies within
-    # ``width`` rows and columns of it (on the paper's grid: the outer two rows and columns)
-    outside = np.ones((grid.rows + 2 * width, grid.cols + 2 * width), dtype=bool)
-    outside[width: width + grid.rows, width: width + grid.cols] = ~inside
-    near = _box_dilate(outside, width, width)[width: width + grid.rows, width: width + grid.cols]
-    out = np.where(inside & near, float(weight), 1.0)
-    return out.ravel()
+    return np.where(edge_mask(grid, mask, width=width), float(weight), 1.0)
 
 
 def _shorten(grid: FieldGrid, cost_model: CostModel, start: int, plots: list[int], launch: int) -> list[int]:

@@ -66,7 +66,7 @@ import hashlib
 import logging
 import math
 from collections import OrderedDict
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Literal
@@ -691,6 +691,18 @@ def design_ces(model: PairwiseMRF, plots: Sequence[int], truths: ArrayLike, *,
     return (maps[:, keep] == t[:, keep]).mean(axis=1)
 
 
+def _design_posteriors(model: PairwiseMRF, plots: ArrayLike, truths: ArrayLike,
+                       **bp_options: Any) -> Iterator[tuple[NDArray[np.int64], Posterior]]:
+    """Each field of ``truths`` (flat) and the posterior given its true classes at ``plots``."""
+    t = np.asarray(truths)
+    t = t.reshape(t.shape[0], -1) if t.ndim > 1 else t[None]
+    if t.shape[1] != model.grid.n_plots:
+        raise InputError(f"truth fields have {t.shape[1]} plots, the model's grid {model.grid.n_plots}")
+    p = np.asarray(plots, dtype=np.int64)
+    for f in t:
+        yield f, model.posterior((p, f[p].astype(np.int64)), **bp_options)
+
+
 def design_scores(model: PairwiseMRF, plots: ArrayLike, truths: ArrayLike, **bp_options: Any,
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per field of ``truths``: the expected CES of the MPM map given the true classes of
@@ -706,18 +718,26 @@ def design_scores(model: PairwiseMRF, plots: ArrayLike, truths: ArrayLike, **bp_
     -------
     expected, realised : ndarray, shape (F,)
     """
-    t = np.asarray(truths)
-    t = t.reshape(t.shape[0], -1) if t.ndim > 1 else t[None]
-    if t.shape[1] != model.grid.n_plots:
-        raise InputError(f"truth fields have {t.shape[1]} plots, the model's grid {model.grid.n_plots}")
-    p = np.asarray(plots, dtype=np.int64)
     inside = model.mask
-    expected, realised = np.empty(t.shape[0]), np.empty(t.shape[0])
-    for i, f in enumerate(t):
-        post = model.posterior((p, f[p].astype(np.int64)), **bp_options)
-        expected[i] = post.utility() / inside.sum()
-        realised[i] = np.mean(post.map()[inside] == f[inside])
-    return expected, realised
+    expected, realised = [], []
+    for f, post in _design_posteriors(model, plots, truths, **bp_options):
+        expected.append(post.utility() / inside.sum())
+        realised.append(np.mean(post.map()[inside] == f[inside]))
+    return np.array(expected, dtype=np.float64), np.array(realised, dtype=np.float64)
+
+
+def expected_scores(model: PairwiseMRF, plots: ArrayLike, truths: ArrayLike, region: ArrayLike,
+                    **bp_options: Any) -> NDArray[np.float64]:
+    """Per field of ``truths``: the expected CES given the true classes of ``plots`` over the
+    whole field (as :func:`design_scores`) and over ``region`` (a boolean mask of the plots, e.g.
+    the field's margins; 1 when it is empty), shape (2, F)."""
+    inside = model.mask
+    part = np.asarray(region, dtype=bool)
+    out = []
+    for _, post in _design_posteriors(model, plots, truths, **bp_options):
+        mm = post.max_marginals()
+        out.append((mm[inside].sum() / inside.sum(), mm[part].mean() if part.any() else 1.0))
+    return np.array(out, dtype=np.float64).reshape(-1, 2).T
 
 
 @dataclass(frozen=True)

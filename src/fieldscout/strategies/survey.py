@@ -58,6 +58,7 @@ from .coverage import (
     REUSE_TOL,
     CoverageValues,
     RoutePlan,
+    edge_mask,
     edge_weights,
     plan_coverage,
     route_budget,
@@ -68,6 +69,7 @@ from .designs import (
     _sampled_fields,
     best_design,
     drawn_scores,
+    expected_scores,
     prior_posterior,
     ranking_draws,
 )
@@ -278,13 +280,6 @@ class Survey(StrategyBase):
         return self.since_plan_ >= 2 and self.deviation_ / self.since_plan_ > self.surprise
 
 
-def choose_survey(view: MissionView, shares: tuple[float, ...], objectives: tuple[str, ...],
-                  samples: int, beat_design_by: float = 1.0, weights_tried: tuple[float, ...] = (1.0,),
-                  keep_edges: bool = False) -> SurveyChoice:
-    """The portfolio choice before take-off (cached per model, budget, start and limits)."""
-    return _choose(view, shares, objectives, samples, beat_design_by, weights_tried, keep_edges)[0]
-
-
 def _weights(grid: FieldGrid, model: Any, edge_weight: float) -> np.ndarray | None:
     return None if edge_weight == 1.0 else edge_weights(grid, model.mask, weight=edge_weight)
 
@@ -292,7 +287,8 @@ def _weights(grid: FieldGrid, model: Any, edge_weight: float) -> np.ndarray | No
 def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str, ...],
             samples: int, beat_design_by: float = 1.0, weights_tried: tuple[float, ...] = (1.0,),
             keep_edges: bool = False) -> tuple[SurveyChoice, CoverageValues | None]:
-    """:func:`choose_survey`, with the coverage values it computed (None when cached)."""
+    """The portfolio choice before take-off (cached per model, budget, start and limits), with the
+    coverage values it computed (None when cached)."""
     model, cm = view.model, view.cost_model
     camera = None if view.camera is None else view.camera.tobytes()
     key = (_model_key(model), cm, round(float(view.remaining_budget), 9), view.position, view.launch,
@@ -329,21 +325,22 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             cands = thinned_candidates(view.posterior, cm, budget, start, launch, keep=keep) if large else None
             values = CoverageValues.from_posterior(view.posterior, influence_extent(model), cands,
                                                    outcome_likelihoods=view.camera)
+        in_design = set(committed)
         for objective in objectives:
             for weight in weights_tried:
                 plan: RoutePlan = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch,
                                                 slots=slots, objective=objective,  # type: ignore[arg-type]
                                                 committed=committed, weights=_weights(grid, model, weight))
                 # the committed photos are flown in the plan's order; keep those the plan kept
-                in_design = set(committed)
                 kept = tuple(p for p in plan.plots if p in in_design)
                 options.append((share, design_name, objective, kept, plan.plots, float(weight)))
     for o in options:
         assert route_budget(grid, cm, start, o[4], launch) <= budget + 1e-6
     shares_of = [o[0] for o in options]
     if fields is not None:
-        edge = edge_weights_mask(grid, model.mask)
-        both = np.array([_expected_ces(model, o[4], fields, edge) for o in options])  # (options, 2, fields)
+        edge = edge_mask(grid, model.mask)
+        both = np.array([expected_scores(model, o[4], fields, edge, on_nonconvergence="ignore")
+                         for o in options])  # (options, whole field | margins, fields)
         per_field = both[:, 0]
         eligible = _clear_of_design(per_field, shares_of, beat_design_by)
         if keep_edges and 1.0 in shares_of:
@@ -368,26 +365,6 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     if len(_CHOICES) > _CHOICE_CACHE_SIZE:
         _CHOICES.popitem(last=False)
     return choice, values
-
-
-def edge_weights_mask(grid: FieldGrid, mask: np.ndarray) -> np.ndarray:
-    """The field's margin: the plots within two plots of its edge (:func:`edge_weights`)."""
-    return (edge_weights(grid, mask, weight=2.0) > 1.0) & mask
-
-
-def _expected_ces(model: Any, plots: tuple[int, ...], fields: np.ndarray, edge: np.ndarray) -> np.ndarray:
-    """Per sampled field, the expected CES of the map given the true classes of ``plots``, over
-    the whole field (as :func:`~fieldscout.strategies.designs.design_scores`) and over ``edge``:
-    shape (2, fields)."""
-    t = fields.reshape(fields.shape[0], -1)
-    p = np.asarray(plots, dtype=np.int64)
-    inside = model.mask
-    out = np.empty((2, t.shape[0]))
-    for i, f in enumerate(t):
-        mm = model.posterior((p, f[p].astype(np.int64)), on_nonconvergence="ignore").max_marginals()
-        out[0, i] = mm[inside].sum() / inside.sum()
-        out[1, i] = mm[edge].mean() if edge.any() else 1.0
-    return out
 
 
 def _clear_of_design(per_field: np.ndarray, shares: list[float], margin: float) -> list[bool]:
