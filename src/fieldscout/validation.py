@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_integer", "check_number"]
+__all__ = ["check_bool", "check_integer", "check_number"]
 
 
 def check_number(value: object, name: str, *, minimum: float | None = None, maximum: float | None = None,
@@ -55,6 +55,17 @@ def check_integer(value: object, name: str, *, minimum: int | None = None, maxim
     if (minimum is not None and v < minimum) or (maximum is not None and v > maximum):
         raise InputError(f"{name} must be an integer{_range(minimum, maximum, True, True)}, got {value!r}")
     return v
+
+
+def check_bool(value: object, name: str) -> bool:
+    """``value`` as a bool (``True``/``False`` or a NumPy bool; not 0/1, not a word).
+
+    >>> check_bool(np.True_, "learn")
+    True
+    """
+    if not isinstance(value, bool | np.bool_):
+        raise InputError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def _range(lo: float | None, hi: float | None, lo_in: bool, hi_in: bool) -> str:

@@ -235,6 +235,8 @@ def test_bad_survey_settings():
         Survey(shares=(1.5,))
     with pytest.raises(fs.InputError, match="beat_design_by"):
         Survey(beat_design_by=-1.0)
+    with pytest.raises(fs.InputError, match="keep_edges must be True or False"):
+        Survey(keep_edges="maybe")
     with pytest.raises(fs.InputError, match="edge_weight"):
         Survey(edge_weights=(-1.0,))
 

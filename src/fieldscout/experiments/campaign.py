@@ -68,7 +68,7 @@ from ..grid import FieldGrid
 from ..mission import Mission, get_cost_model
 from ..mrf import MODELS
 from ..strategies import format_strategy_spec, parse_strategy_spec
-from ..validation import check_integer, check_number
+from ..validation import check_bool, check_integer, check_number
 from .store import ResultStore
 
 __all__ = ["CHECKPOINTS", "LAUNCH_RULES", "REPORT_FILES", "STORE_FILES", "TIMING_KEYS", "CampaignField",
@@ -474,9 +474,7 @@ def run_campaign(
         raise InputError(f"noise must lie in [0, 1), got {noise!r}")
     if learn is None:
         learn = any(isinstance(v, TruthFields) for v in fields.values())
-    if not isinstance(learn, bool | np.bool_):
-        raise InputError(f"learn must be True or False, got {learn!r}")
-    learn = bool(learn)
+    learn = check_bool(learn, "learn")
     cm = get_cost_model(cost_model)
     budget_list = _budgets(cm.name, budget, budgets)
     launches = parse_launches(launches)

@@ -29,7 +29,7 @@ from ..mrf.belief_propagation import Posterior
 from ..mrf.model import PairwiseMRF
 from ..quality import ces, eps_per_plot
 from ..strategies import DEFAULT_STRATEGY, Strategy, make_strategy
-from ..validation import check_integer, check_number
+from ..validation import check_bool, check_integer, check_number
 from .journal import Journal, JournalContents, JournalWriter, ReplayedPlansCheck
 from .knowledge import Learner, MapKnowledge, PriorLearner, describe_prior
 from .loop import DecisionClock, MissionState, fly
@@ -146,9 +146,7 @@ class Mission:
         if self.launch is not None:
             object.__setattr__(self, "launch", check_integer(self.launch, "launch", minimum=0))
         object.__setattr__(self, "strategy_options", dict(self.strategy_options or {}))
-        if not isinstance(self.learn, bool | np.bool_):
-            raise InputError(f"learn must be True or False, got {self.learn!r}")
-        object.__setattr__(self, "learn", bool(self.learn))
+        object.__setattr__(self, "learn", check_bool(self.learn, "learn"))
         make_strategy(self.strategy, **self.strategy_options)  # an unknown name or option fails here
 
     # ------------------------------------------------------------ description

@@ -50,7 +50,7 @@ import numpy as np
 from ..errors import InputError
 from ..grid import FieldGrid
 from ..quality import influence_extent
-from ..validation import check_integer, check_number
+from ..validation import check_bool, check_integer, check_number
 from .base import MissionView, StrategyBase
 from .coverage import (
     LARGE_FIELD_PLOTS,
@@ -163,7 +163,7 @@ class Survey(StrategyBase):
         self.edge_weights = tuple(check_number(w, "edge_weight", minimum=0.0) for w in edge_weights)
         if not self.edge_weights:
             raise InputError("survey needs at least one edge weight (1.0: the plain objective)")
-        self.keep_edges = bool(keep_edges)
+        self.keep_edges = check_bool(keep_edges, "keep_edges")
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, view: MissionView) -> None:
