@@ -5,7 +5,8 @@
     python benchmarks/bench_campaign.py --agreement 10                 # chosen plots vs exact
 
 ``--count``: 150 fields x 2 models (M1, M2; 17 x 25 plots of 3 m, K = 4, seed 2026 as in
-docs/reproduction.md) x 5 strategies, the paper cost model, 4500 m, on Dask; prints the wall time
+docs/reproduction.md) x 5 strategies (``--strategies``: the paper's three and the two baselines by
+default, ``all`` adds survey), the paper cost model, 4500 m, on Dask; prints the wall time
 beside the target (8 min for 150 fields, scaled linearly for fewer).
 
 ``--greedy-check N``: greedy and greedy-constrained on N fields per model, with the earlier
@@ -43,9 +44,12 @@ def paper_fields(count: int, seed: int = 2026) -> dict[str, np.ndarray]:
             for i, m in enumerate(("m1", "m2"))}
 
 
-def time_campaign(count: int, workers: int, out: str | None) -> None:
+#: The issue's campaign: the paper's strategies and the two baselines (``survey`` came later).
+CAMPAIGN_STRATEGIES = ("replanning", "greedy", "greedy-constrained", "lattice", "random")
+
+
+def time_campaign(count: int, workers: int, out: str | None, strategies: list[str]) -> None:
     fields = paper_fields(count)
-    strategies = list(STRATEGIES)
     folder = out or tempfile.mkdtemp(prefix="bench-campaign-")
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -143,11 +147,16 @@ def main() -> None:
     p.add_argument("--count", type=int, default=None, help="time a campaign of this many fields per model")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", default=None, help="campaign folder (default: a temporary one)")
+    p.add_argument("--strategies", default="campaign",
+                   help="'campaign' (the issue's five: " + ", ".join(CAMPAIGN_STRATEGIES) + "), 'all' "
+                        "(every strategy, survey included) or a comma-separated list")
     p.add_argument("--greedy-check", type=int, default=None, metavar="N")
     p.add_argument("--agreement", type=int, default=None, metavar="N")
     a = p.parse_args()
     if a.count:
-        time_campaign(a.count, a.workers, a.out)
+        chosen = {"campaign": list(CAMPAIGN_STRATEGIES), "all": list(STRATEGIES)}.get(
+            a.strategies, a.strategies.split(","))
+        time_campaign(a.count, a.workers, a.out, chosen)
     if a.greedy_check:
         greedy_check(a.greedy_check)
     if a.agreement:

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import time
 
+import numba
 import numpy as np
 import pytest
 
@@ -82,6 +83,24 @@ def test_dask_gives_the_same_records_as_in_process(tmp_path, tiny_fields):
     a = run_campaign(tiny_fields, ["greedy-constrained", "random"], tmp_path / "a", budget=150.0, workers=1).records()
     b = run_campaign(tiny_fields, ["greedy-constrained", "random"], tmp_path / "b", budget=150.0, workers=2).records()
     assert _strip(a) == _strip(b)
+
+
+def test_dask_workers_run_numba_on_one_thread(tmp_path):
+    """The workers share the cores; each task must use one numba thread. Started from a script
+    that imports fieldscout (the CLI), the workers re-import numba before their environment
+    applies, so NUMBA_NUM_THREADS=1 there had given them numba's default (2 threads each)."""
+    out = _cli(["--count", "1", "--rows", "5", "--cols", "6", "--strategies", "greedy,random",
+                "--budget", "60", "--workers", "2", "--out", "c"], tmp_path, timeout=300)
+    assert out.returncode == 0, out.stderr
+    records = ResultStore(tmp_path / "c" / "results.sqlite").records()
+    assert records and {r["timing"]["numba_threads"] for r in records} == {1}
+    in_process = _one_in_process_record(tmp_path)
+    assert in_process["timing"]["numba_threads"] == numba.get_num_threads()
+
+
+def _one_in_process_record(tmp_path):
+    fields = {"m1": fs.mrf.m1(fs.FieldGrid(4, 5)).sample(1, seed=1).astype(np.int64)}
+    return run_campaign(fields, ["random"], tmp_path / "solo", budget=40.0, workers=1).records()[0]
 
 
 def test_identical_runs_give_identical_records(tmp_path, tiny_fields):

@@ -57,6 +57,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -188,6 +189,7 @@ def run_one(spec: MissionSpec) -> dict[str, Any]:
     summary = {k: v for k, v in res.summary.items() if k not in TIMING_KEYS}
     timing = {k: res.summary[k] for k in TIMING_KEYS if k in res.summary}
     timing["cpu_s"] = round(cpu_s, 6)  # the worker's CPU: what a campaign costs, whatever else runs
+    timing["numba_threads"] = numba.get_num_threads()
     return {"strategy": spec.strategy, "model": spec.model, "field_set": spec.field_set, "field": spec.field,
             "launch": spec.launch, "budget": spec.budget, "launch_plot": res.launch, "summary": summary,
             "timing": timing, "curve": curve, "path": res.path, "n_plots": int(model.mask.sum()),
@@ -332,11 +334,22 @@ def _client(workers: int, scheduler: str | None):
         logging.getLogger(name).setLevel(logging.ERROR)  # the campaign reports its own progress
     if scheduler:
         return Client(scheduler), None
-    # one core per worker: numba's own threads would oversubscribe the cores the workers share
+    # one core per worker; numba's threads are limited per task (_run_on_one_thread)
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
-                           env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
+
+
+def _run_on_one_thread(spec: MissionSpec) -> dict[str, Any]:
+    """:func:`run_one` with one numba thread, as each Dask task runs.
+
+    The workers share the cores: numba's threads in each would only fight over them (greedy
+    launches a parallel kernel every millisecond, on a few candidates), and greedy missions ran
+    2-4 times slower than alone. ``NUMBA_NUM_THREADS=1`` in the workers' environment did not
+    do it: a worker process re-imports the script that started the campaign, and numba with it,
+    before that environment applies; hence the setting here, per task thread."""
+    numba.set_num_threads(1)
+    return run_one(spec)
 
 
 def _budgets(cost_model: str, budget: float | None, budgets: Sequence[float] | None) -> list[float]:
@@ -578,7 +591,7 @@ def _run(store: ResultStore, specs: list[MissionSpec], finished: int, total: int
 
     client, cluster = _client(workers, scheduler)
     try:
-        futures = [client.submit(run_one, s, pure=False) for s in sorted(specs, key=_cost_rank)]
+        futures = [client.submit(_run_on_one_thread, s, pure=False) for s in sorted(specs, key=_cost_rank)]
         for fut in as_completed(futures):
             store.put(fut.result())
             finished += 1
