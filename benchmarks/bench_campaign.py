@@ -53,9 +53,11 @@ def time_campaign(count: int, workers: int, out: str | None, strategies: list[st
     folder = out or tempfile.mkdtemp(prefix="bench-campaign-")
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
+    own0 = time.process_time()
     store = run_campaign(fields, strategies, folder, budget=4500.0, workers=workers)
     records = store.records()
     run_s = time.perf_counter() - t0
+    own_s = time.process_time() - own0  # this process: the scheduler, the store, the report
     write_report(records, folder, strategies=strategies, budget=4500.0, cost_model="paper", fields=fields)
     total = time.perf_counter() - t0
     target = TARGET_S * count / TARGET_FIELDS
@@ -68,7 +70,7 @@ def time_campaign(count: int, workers: int, out: str | None, strategies: list[st
           f"({'met' if total <= target else 'MISSED'}); load average {load:.1f} at the start, "
           f"{os.getloadavg()[0]:.1f} at the end; tables in {folder}")
     print(f"  missions' CPU: {all_cpu:.0f} s in all = {all_cpu / workers:.0f} s on {workers} cores with nothing else "
-          "running")
+          f"running; the command's own process (scheduler, store): {own_s:.0f} s CPU")
     for s, v in cpu.items():
         print(f"  {s:20s} {np.mean(v):6.2f} s CPU per mission, {np.sum(v):7.0f} s in all")
 

@@ -134,7 +134,14 @@ class FieldGrid:
 
     def check_plots(self, plots: ArrayLike, what: str = "plot") -> NDArray[np.int64]:
         """Return ``plots`` as an int64 array, raising ``ValueError`` naming any out-of-range one."""
+        if type(plots) is int and 0 <= plots < self.n_plots:
+            # the common case, a single plot (thousands of calls a mission): skip the array checks
+            return np.array(plots, dtype=np.int64)
         arr = np.asarray(plots)
+        if arr.dtype.kind in "iu" and arr.size:
+            arr = arr.astype(np.int64)  # a copy: callers may write to what they get
+            if 0 <= arr.min() and arr.max() < self.n_plots:
+                return arr
         if arr.size and not np.issubdtype(arr.dtype, np.integer):
             if not np.all(np.equal(np.mod(arr, 1), 0)):
                 raise InputError(f"{what} indices must be integers, got {arr.ravel()[:5]!r}")

@@ -145,13 +145,17 @@ def _for_object(obj: object, name: Any, compute: Any) -> Any:
     return values[name]
 
 
+def disk_window_half(grid: FieldGrid, radius_m: float) -> tuple[int, int]:
+    """Half-widths (rows, cols) of the smallest window of Eq. 4's clamped inference: one plot
+    beyond the disk of ``radius_m`` (in plots of the size along each axis)."""
+    return (int(np.floor(radius_m / grid.plot_width_m + 1e-9)) + 1,
+            int(np.floor(radius_m / grid.plot_length_m + 1e-9)) + 1)
+
+
 def gain_window_half(posterior: Posterior, radius_m: float) -> tuple[int, int]:
     """Half-widths (rows, cols) of the window in which one clamped inference of Eq. 4 runs:
-    the model's influence extent, and at least one plot beyond the disk of ``radius_m`` (in
-    plots of the size along each axis)."""
-    g = posterior.grid
-    disk_r = int(np.floor(radius_m / g.plot_width_m + 1e-9)) + 1
-    disk_c = int(np.floor(radius_m / g.plot_length_m + 1e-9)) + 1
+    the model's influence extent, and at least :func:`disk_window_half`."""
+    disk_r, disk_c = disk_window_half(posterior.grid, radius_m)
     ext_r, ext_c = influence_extent(posterior.model)
     return max(disk_r, ext_r), max(disk_c, ext_c)
 
@@ -231,20 +235,33 @@ def expected_gain(
         if hit is not None:
             _WHOLE_MAPS.move_to_end(key)
             return hit.copy()
-    r, c = np.divmod(plots, grid.cols)
-    out = np.empty(plots.size)
-    sweeps = np.empty(plots.size, dtype=np.int64)
-    _kernels.gain_kernel(
-        evidence, messages, sendm, r.astype(np.int64), c.astype(np.int64), disk[0], disk[1],
-        half_r, half_c, float(tol), int(max_sweeps), out, sweeps,
-    )
-    # the max over k includes the current mode's own disk, so the gain is >= 0 up to BP noise
-    gains[plots] = np.maximum(out, 0.0)
+    gains[plots] = gains_at(posterior, plots, radius_m, (half_r, half_c), tol, max_sweeps)
     if key is not None:
         _WHOLE_MAPS[key] = gains.copy()
         while len(_WHOLE_MAPS) > _WHOLE_MAPS_KEPT:
             _WHOLE_MAPS.popitem(last=False)
     return gains
+
+
+def gains_at(posterior: Posterior, plots: NDArray[np.int64], radius_m: float, window_half: tuple[int, int],
+             tol: float = 3e-4, max_sweeps: int = 50) -> NDArray[np.float64]:
+    """Eq. 4 at ``plots`` (free plots of the field, trusted), as :func:`expected_gain` computes it,
+    without its checks and its field-sized arrays: the inner loop of greedy's lazy refresh,
+    which asks for a few plots thousands of times a mission."""
+    evidence, messages, sendm = _for_object(posterior, "arrays", lambda: (
+        np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
+        _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across)))
+    grid = posterior.grid
+    disk = _disk_offsets(grid.plot_width_m, grid.plot_length_m, float(radius_m))
+    r, c = np.divmod(plots, grid.cols)
+    out = np.empty(plots.size)
+    sweeps = np.empty(plots.size, dtype=np.int64)
+    _kernels.gain_kernel(
+        evidence, messages, sendm, r.astype(np.int64), c.astype(np.int64), disk[0], disk[1],
+        int(window_half[0]), int(window_half[1]), float(tol), int(max_sweeps), out, sweeps,
+    )
+    # the max over k includes the current mode's own disk, so the gain is >= 0 up to BP noise
+    return np.maximum(out, 0.0)
 
 
 #: Whole gain maps kept (least recently used dropped): see :func:`expected_gain`.

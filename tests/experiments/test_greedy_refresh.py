@@ -35,6 +35,25 @@ def test_refresh_options_are_checked():
         Greedy(refresh="sometimes")
     with pytest.raises(InputError, match="slack_factor"):
         Greedy(slack_factor=-1)
+    with pytest.raises(InputError, match="unknown greedy window"):
+        Greedy(window="square")
+    with pytest.raises(InputError, match="tol"):
+        Greedy(tol=0.0)
+
+
+@pytest.mark.parametrize("window", ["disk", "influence"])
+def test_the_lazy_loop_computes_the_gain_map_s_values(window):
+    """``gains_at`` (greedy's inner loop, no checks) gives exactly what ``expected_gain`` gives."""
+    from fieldscout.quality import disk_window_half, gain_window_half, gains_at
+
+    grid = fs.FieldGrid(8, 12)
+    model = fs.mrf.m2(grid)
+    post = model.posterior({5: 1, 40: 3, 77: 0})
+    half = disk_window_half(grid, 12.0) if window == "disk" else gain_window_half(post, 12.0)
+    assert half == ((5, 5) if window == "disk" else (5, 8))  # M2 reaches further along the rows
+    whole = fs.quality.expected_gain(post, 12.0, window_half=half, tol=1e-3)
+    plots = np.array([0, 6, 41, 95])
+    assert np.array_equal(gains_at(post, plots, 12.0, half, 1e-3), whole[plots])
 
 
 def test_a_whole_gain_map_is_computed_once_per_prior(monkeypatch):

@@ -154,14 +154,15 @@ class StrategyBase:
 class GainTracker:
     """The expected-gain map (Eq. 4), recomputed in full or updated where evidence moved it."""
 
-    def __init__(self, radius_m: float = DEFAULT_GAIN_RADIUS_M):
+    def __init__(self, radius_m: float = DEFAULT_GAIN_RADIUS_M, **options: Any):
         self.radius_m = radius_m
+        self.options = options  # for expected_gain: window_half, tol
         self.gains: NDArray[np.float64] | None = None
         self._posterior: Posterior | None = None
         self.computations = 0
 
     def full(self, posterior: Posterior) -> NDArray[np.float64]:
-        self.gains = expected_gain(posterior, self.radius_m)
+        self.gains = expected_gain(posterior, self.radius_m, **self.options)
         self._posterior = posterior
         self.computations += 1
         return self.gains
@@ -180,7 +181,7 @@ class GainTracker:
         if self.gains is None or self._posterior is None or self._posterior.model is not posterior.model:
             return self.full(posterior)
         if posterior is not self._posterior:
-            self.gains = update_expected_gain(self.gains, self._posterior, posterior, self.radius_m)
+            self.gains = update_expected_gain(self.gains, self._posterior, posterior, self.radius_m, **self.options)
             self._posterior = posterior
         return self.gains
 

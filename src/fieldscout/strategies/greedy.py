@@ -16,11 +16,18 @@ bound (the exact per-step choice on only 25-30 % of the steps, CES 0.014-0.028 l
 is ``slack_factor`` times the change of the max-marginals in the plot's disk since its gain was
 computed (photographed plots left out: they add nothing to any gain): measured over greedy
 missions on M1 and M2, a gain rises by at most 1.3 times that sum, and by more than half of it on
-0.1 % of the plot-steps. The default 0.2 trades exactness for speed: about 36 gain evaluations a
-step (3,932 in a 110-photo mission) instead of the earlier 110-150 (0.1: about 25; 0.5: 98-99 %
-of steps agree, 35-50 evaluations), chosen because it kept M2 greedy's CES within its standard
-error of the earlier refresh; the figures, agreement and CES before/after are in
-``benchmarks/bench_campaign.py`` and its report. ``"incremental"`` recomputes every plot within
+0.1 % of the plot-steps. The default 0.1 trades exactness for speed (0.5: 98-99 % of steps
+agree with the exact choice, 35-50 evaluations a step; 0.2: about 36; 0.1: about 25).
+
+Each gain evaluation clamps the plot to each class and reruns BP in a window around it. By
+default (``window="disk"``) the window reaches one plot beyond the disk, and BP stops when no
+message moves by more than ``tol=1e-3``. The earlier defaults ran out to the model's influence
+extent (11 x 17 plots for M2 instead of 11 x 11) and to ``tol=3e-4``, with slack 0.2. On 30
+fields per model (paper cost model, 4500 m), the new defaults change CES by -0.0046 ± 0.0058 (M1
+greedy), -0.0015 ± 0.0047 (M1 greedy-constrained), +0.0071 ± 0.0042 (M2 greedy) and -0.0008 ±
+0.0053 (M2 greedy-constrained), all within two standard errors of no change. CPU per mission
+falls from 1.03 / 0.78 / 2.50 / 1.81 s to 0.65 / 0.47 / 0.81 / 0.89 s: the campaign's greedy
+missions had been 80 % of its time. ``"incremental"`` recomputes every plot within
 reach of a max-marginal that moved by 1 % (:func:`~fieldscout.quality.update_expected_gain`, the
 earlier behaviour), ``"full"`` the whole map every step (the exact reference).
 """
@@ -32,7 +39,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..mrf.belief_propagation import Posterior
-from ..quality import expected_gain, gain_window_half
+from ..quality import disk_window_half, expected_gain, gain_window_half, gains_at
 from ..validation import check_integer, check_number
 from .base import GainTracker, MissionView, StrategyBase
 
@@ -40,6 +47,9 @@ __all__ = ["REFRESH", "Greedy", "GreedyConstrained"]
 
 #: How the gain map is kept up to date between steps.
 REFRESH = ("lazy", "incremental", "full")
+
+#: The window each clamped inference of Eq. 4 runs in (module docstring).
+WINDOWS = ("disk", "influence")
 
 
 class Greedy(StrategyBase):
@@ -57,6 +67,12 @@ class Greedy(StrategyBase):
     slack_factor : float
         Lazy refresh: the bound's slack per unit of max-marginal change in the disk (module
         docstring); a large value makes the lazy refresh the exact greedy.
+    window : {"disk", "influence"}
+        Where each clamped inference of Eq. 4 runs: one plot beyond the disk (default), or out
+        to the model's influence extent (:func:`~fieldscout.quality.gain_window_half`; wider
+        along the rows for M2), as the planner's gain map does.
+    tol : float
+        Convergence of each clamped inference (largest message change).
 
     Attributes
     ----------
@@ -67,9 +83,13 @@ class Greedy(StrategyBase):
     name = "greedy"
     exclude_neighbours = False
 
-    def __init__(self, radius_m: float = 12.0, refresh: str = "lazy", batch: int = 4, slack_factor: float = 0.2,
-                 slack_over: str = "disk"):
+    def __init__(self, radius_m: float = 12.0, refresh: str = "lazy", batch: int = 4, slack_factor: float = 0.1,
+                 slack_over: str = "disk", window: str = "disk", tol: float = 1e-3):
         self.radius_m = check_number(radius_m, "radius_m", minimum=0.0)
+        if window not in WINDOWS:
+            raise InputError(f"unknown greedy window {window!r}; choose from {', '.join(WINDOWS)}")
+        self.window = window
+        self.tol = check_number(tol, "tol", minimum=0.0, include_minimum=False)
         self.slack_factor = check_number(slack_factor, "slack_factor", minimum=0.0)
         if slack_over not in ("window", "disk"):
             raise InputError(f"slack_over must be 'window' or 'disk', got {slack_over!r}")
@@ -80,7 +100,9 @@ class Greedy(StrategyBase):
         self.batch = check_integer(batch, "batch", minimum=1)
 
     def start(self, view: MissionView) -> None:
-        self.tracker_ = GainTracker(self.radius_m)
+        disk = disk_window_half(view.grid, self.radius_m) if self.window == "disk" else None
+        self.tracker_ = GainTracker(self.radius_m, window_half=disk, tol=self.tol)  # None: per model
+        self.half_: tuple[int, int] = (0, 0)
         self.gains_: NDArray[np.float64] | None = None
         self.fresh_: NDArray[np.bool_] | None = None
         self.posterior_: Posterior | None = None
@@ -89,7 +111,7 @@ class Greedy(StrategyBase):
         self.evaluations_ = 0
 
     def outcome(self) -> dict[str, object]:
-        return {"refresh": self.refresh, "gain_evaluations": int(self.evaluations_)}
+        return {"refresh": self.refresh, "window": self.window, "gain_evaluations": int(self.evaluations_)}
 
     def candidates(self, view: MissionView) -> NDArray[np.bool_]:
         """Plots this strategy may pick now (before looking at the gains)."""
@@ -121,7 +143,9 @@ class Greedy(StrategyBase):
         if self.gains_ is None or self.fresh_ is None or self.posterior_ is None \
                 or self.posterior_.model is not post.model:
             # first step, or a re-estimated prior: every gain from scratch
-            self.gains_ = expected_gain(post, self.radius_m)
+            self.half_ = disk_window_half(post.grid, self.radius_m) if self.window == "disk" \
+                else gain_window_half(post, self.radius_m)
+            self.gains_ = expected_gain(post, self.radius_m, window_half=self.half_, tol=self.tol)
             self.fresh_ = np.isfinite(self.gains_)
             self.slack_ = np.zeros(post.grid.n_plots)
             self.reach_ = _reach(post, self.radius_m, self.slack_over)
@@ -153,8 +177,7 @@ class Greedy(StrategyBase):
             if contenders.size == 0:
                 return int(cand[i])
             top = contenders[np.argsort(-(gains[contenders] + slack[contenders]), kind="stable")[: self.batch]]
-            new = expected_gain(post, self.radius_m, candidates=top)
-            gains[top] = new[top]
+            gains[top] = gains_at(post, top, self.radius_m, self.half_, self.tol)
             fresh[top] = True
             slack[top] = 0.0
             self.evaluations_ += int(top.size)
