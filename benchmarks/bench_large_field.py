@@ -34,6 +34,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+import numba
 import numpy as np
 
 import fieldscout as fs
@@ -49,7 +50,8 @@ def _peak_rss_mb() -> float:
 
 
 def _fly(job: dict[str, Any]) -> dict[str, Any]:
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(job["threads"]))
+    # numba is imported already (with this script): only set_num_threads still changes the threads
+    numba.set_num_threads(min(int(job["threads"]), numba.config.NUMBA_NUM_THREADS))
     grid = fs.FieldGrid(job["rows"], job["cols"], job["plot_size"])
     model = fs.mrf.MODELS[job["model"]](grid)
     truth = job["truth"]

@@ -22,6 +22,7 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+import numba
 import numpy as np
 
 import fieldscout as fs
@@ -145,7 +146,8 @@ def main() -> None:
     args = ap.parse_args()
     n = 12 if args.quick else args.fields
     cases = args.cases.split(",")
-    with ProcessPoolExecutor(args.workers) as pool:
+    # one numba thread per worker: the workers share the cores (and numba is imported already)
+    with ProcessPoolExecutor(args.workers, initializer=numba.set_num_threads, initargs=(1,)) as pool:
         if "real" in cases:
             real(pool)
         if "synthetic" in cases:

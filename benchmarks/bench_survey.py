@@ -21,6 +21,7 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+import numba
 import numpy as np
 
 import fieldscout as fs
@@ -75,7 +76,9 @@ def _fields(model_name: str) -> np.ndarray:
 def _init(n: int) -> None:
     global N_FIELDS
     N_FIELDS = n
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    # one numba thread per worker process, set here: NUMBA_NUM_THREADS in the environment comes
+    # too late, the worker has imported numba (with this script) before the initializer runs
+    numba.set_num_threads(1)
 
 
 def _mean_se(x: np.ndarray) -> str:

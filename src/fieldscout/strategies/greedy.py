@@ -17,7 +17,8 @@ is ``slack_factor`` times the change of the max-marginals in the plot's disk sin
 computed (photographed plots left out: they add nothing to any gain): measured over greedy
 missions on M1 and M2, a gain rises by at most 1.3 times that sum, and by more than half of it on
 0.1 % of the plot-steps. The default 0.1 trades exactness for speed (0.5: 98-99 % of steps
-agree with the exact choice, 35-50 evaluations a step; 0.2: about 36; 0.1: about 25).
+agree with the exact choice, 35-50 evaluations a step; 0.2: about 36; 0.1: about 25; counted
+with the earlier window and tolerance below).
 
 Each gain evaluation clamps the plot to each class and reruns BP in a window around it. By
 default (``window="disk"``) the window reaches one plot beyond the disk, and BP stops when no
