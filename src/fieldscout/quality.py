@@ -219,14 +219,12 @@ def expected_gain(
     gains = np.full(grid.n_plots, np.nan)
     if plots.size == 0:
         return gains
-    evidence, messages, sendm = _for_object(posterior, "arrays", lambda: (
-        np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
-        _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across)))
-    disk = _disk_offsets(grid.plot_width_m, grid.plot_length_m, float(radius_m))
     key = None
     if candidates is None:
         # a whole map is a pure function of these arrays; every mission of a campaign on one prior
         # and grid starts from the same one (the prior's), so it is computed once per process
+        evidence, messages, sendm = _kernel_arrays(posterior)
+        disk = _disk_offsets(grid.plot_width_m, grid.plot_length_m, float(radius_m))
         h = hashlib.sha256(repr((evidence.shape, half_r, half_c, float(tol), int(max_sweeps))).encode())
         for a in (evidence, messages, sendm, *disk, todo):
             h.update(np.ascontiguousarray(a).tobytes())
@@ -243,14 +241,20 @@ def expected_gain(
     return gains
 
 
+def _kernel_arrays(posterior: Posterior) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The gain kernel's inputs for ``posterior`` (evidence, messages, send matrices), prepared
+    once per posterior: a greedy step asks for them with every batch of candidates."""
+    return _for_object(posterior, "arrays", lambda: (
+        np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
+        _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across)))
+
+
 def gains_at(posterior: Posterior, plots: NDArray[np.int64], radius_m: float, window_half: tuple[int, int],
              tol: float = 3e-4, max_sweeps: int = 50) -> NDArray[np.float64]:
     """Eq. 4 at ``plots`` (free plots of the field, trusted), as :func:`expected_gain` computes it,
     without its checks and its field-sized arrays: the inner loop of greedy's lazy refresh,
     which asks for a few plots thousands of times a mission."""
-    evidence, messages, sendm = _for_object(posterior, "arrays", lambda: (
-        np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
-        _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across)))
+    evidence, messages, sendm = _kernel_arrays(posterior)
     grid = posterior.grid
     disk = _disk_offsets(grid.plot_width_m, grid.plot_length_m, float(radius_m))
     r, c = np.divmod(plots, grid.cols)
