@@ -113,7 +113,8 @@ class Survey(StrategyBase):
         At most about this many re-plans in a mission (surprises aside): with many photos
         planned (a dense survey under the paper's cost model) the re-plans are spaced further
         apart, so that the whole mission's deciding stays within a second of CPU on the paper's
-        field.
+        field. 6 rather than 12: on 30 fields per case (M2 600 m, 40 kJ) the CES moved by
+        -0.0005 +- 0.0015 and +0.000 +- 0.000 for 40 % less CPU.
     surprise : float
         Also re-plan when the mean |seen - expected| class difference since the last plan
         exceeds this (after at least two photos).
@@ -141,7 +142,7 @@ class Survey(StrategyBase):
     name = "survey"
 
     def __init__(self, shares: tuple[float, ...] = (1.0, 0.7, 0.0), objectives: tuple[str, ...] = OBJECTIVES,
-                 replan_every: int = 8, max_replans: int = 12, surprise: float = 1.0, samples: int = 16,
+                 replan_every: int = 8, max_replans: int = 6, surprise: float = 1.0, samples: int = 16,
                  learning_share: float = 0.5, beat_design_by: float = 1.0,
                  edge_weights: tuple[float, ...] = (1.0, 1.5), keep_edges: bool = True):
         self.shares = tuple(check_number(s, "share", minimum=0.0, maximum=1.0) for s in shares)
@@ -244,14 +245,15 @@ class Survey(StrategyBase):
         if self.choice_.objective is None:  # the design alone: nothing to re-plan
             return committed
         post = view.posterior
-        half = influence_extent(view.model)
+        half = photo_value_window(view.model)
         prev = getattr(self, "values_", None)
-        if prev is not None and prev[0].model is view.model:
-            values = prev[1].updated(prev[0], post, half, outcome_likelihoods=view.camera)
+        if prev is not None and prev[0].model is view.model and prev[1].half == half:
+            values = prev[1].updated(prev[0], post, half, outcome_likelihoods=view.camera, tol=PHOTO_VALUE_TOL)
         else:  # the first re-plan, or the prior was re-estimated: everything moved
             cands = thinned_candidates(post, view.cost_model, view.remaining_budget, view.position, view.launch,
                                        keep=committed)
-            values = CoverageValues.from_posterior(post, half, cands, outcome_likelihoods=view.camera)
+            values = CoverageValues.from_posterior(post, half, cands, outcome_likelihoods=view.camera,
+                                                   tol=PHOTO_VALUE_TOL)
         self.values_ = (post, values)
         plan = plan_coverage(values, view.grid, view.cost_model, budget=view.remaining_budget, start=view.position,
                              launch=view.launch, slots=view.left_to_observe,
@@ -263,8 +265,8 @@ class Survey(StrategyBase):
     def _cadence(self, planned: int) -> int:
         """Photos until the next re-plan: the plan's photos spread over the re-plans still
         allowed (``max_replans`` in the whole mission), at least ``replan_every``. Spreading the
-        plan over ``max_replans`` afresh at each re-plan gave 20-25 re-plans instead of 12 (the
-        plan shrinks, and so does the spacing) and about twice the mission's CPU, with no CES
+        plan over ``max_replans`` afresh at each re-plan gave 20-25 re-plans instead of 12 (with
+        ``max_replans`` 12; the plan shrinks, and so does the spacing) and about twice the mission's CPU, with no CES
         to show for it."""
         left = max(self.max_replans - self.replans, 1)
         return max(self.replan_every, -(-planned // left))
@@ -278,6 +280,21 @@ class Survey(StrategyBase):
         if self.since_plan_ >= self.cadence_:
             return True
         return self.since_plan_ >= 2 and self.deviation_ / self.since_plan_ > self.surprise
+
+
+#: The survey's photo values ``a(i, j)`` are computed in windows of this share of the model's
+#: influence extent (M2: 3 x 6 half-widths instead of 4 x 8), with windowed BP stopped at
+#: :data:`PHOTO_VALUE_TOL`. Paired against the full extent and tol 1e-3 (30 fields per case, with
+#: ``max_replans`` 12 -> 6): CES -0.0007 to +0.0042, every case within its SE, at 41-59 % of the
+#: mission's CPU (``docs/reproduction.md``).
+PHOTO_VALUE_WINDOW_SHARE = 0.75
+PHOTO_VALUE_TOL = 3e-3
+
+
+def photo_value_window(model: Any) -> tuple[int, int]:
+    """The survey's photo-value window half-widths (rows, cols) for ``model``."""
+    rows, cols = influence_extent(model)
+    return (max(1, round(rows * PHOTO_VALUE_WINDOW_SHARE)), max(1, round(cols * PHOTO_VALUE_WINDOW_SHARE)))
 
 
 def _weights(grid: FieldGrid, model: Any, edge_weight: float) -> np.ndarray | None:
@@ -323,8 +340,8 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             keep = np.concatenate([np.asarray(d[2], dtype=np.int64) for d in designs if d[0] < 1.0] + [
                 np.zeros(0, dtype=np.int64)])
             cands = thinned_candidates(view.posterior, cm, budget, start, launch, keep=keep) if large else None
-            values = CoverageValues.from_posterior(view.posterior, influence_extent(model), cands,
-                                                   outcome_likelihoods=view.camera)
+            values = CoverageValues.from_posterior(view.posterior, photo_value_window(model), cands,
+                                                   outcome_likelihoods=view.camera, tol=PHOTO_VALUE_TOL)
         in_design = set(committed)
         for objective in objectives:
             for weight in weights_tried:
