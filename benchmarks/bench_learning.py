@@ -131,10 +131,11 @@ def cost() -> None:
         res = fit_parameters(start, first)
         cold_ms.append(1e3 * (time.process_time() - t))
         t = time.process_time()
-        fit_parameters(start, obs, warm_start=res)
+        fit_parameters(start, obs, warm_start=res.exact_warm_start())  # as a mission's learner does
         warm_ms.append(1e3 * (time.process_time() - t))
-    print(f"warm (from the fit at 54 photos): median {np.median(warm_ms):.0f} ms CPU (target <= 50 ms: "
-          f"{'met' if np.median(warm_ms) <= 50 else 'MISSED'}); cold {np.median(cold_ms):.0f} ms CPU")
+    print(f"as in a mission (from the fit at 54 photos, FitResult.exact_warm_start): median "
+          f"{np.median(warm_ms):.0f} ms CPU (target <= 50 ms: {'met' if np.median(warm_ms) <= 50 else 'MISSED'}); "
+          f"cold {np.median(cold_ms):.0f} ms CPU")
 
 
 def main() -> None:

@@ -14,7 +14,8 @@ Figures
   frequencies of 200 Gibbs fields of the true model.
 * CES: the MPM map of the fitted model's posterior given the same photos against the truth,
   minus that of the true-parameter model and of the default model (mean over the fields).
-* cost: one re-estimation on 17 x 25 with 60 photos, warm (from the fit at 40 and at 59 photos,
+* cost: one re-estimation on 17 x 25 with 60 photos, as a mission's learner makes it (from the fit
+  at 48 photos, exactly warm-started), warm (from the fit at 40 and at 59 photos,
   as in flight) and cold; median wall and CPU milliseconds.
 """
 
@@ -119,16 +120,20 @@ def median_ms(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
 def cost(fields: int) -> None:
     start = DEFAULT.build(GRID)
     xs = fs.mrf.m2(GRID).sample(fields, seed=2026)
-    cold, warm40, warm59 = [], [], []
+    cold, warm40, warm59, mission48 = [], [], [], []
     for f, x in enumerate(xs):
         plots, classes = random_design(x, 60, seed=100 + f)
         obs = dict(zip(plots.tolist(), classes.tolist(), strict=True))
         first40 = fit_parameters(start, dict(list(obs.items())[:40]))
+        first48 = fit_parameters(start, dict(list(obs.items())[:48])).exact_warm_start()
         first59 = fit_parameters(start, dict(list(obs.items())[:59]))
         cold.append(median_ms(lambda obs=obs: fit_parameters(start, obs), 3))
         warm40.append(median_ms(lambda obs=obs, w=first40: fit_parameters(start, obs, warm_start=w), 3))
         warm59.append(median_ms(lambda obs=obs, w=first59: fit_parameters(start, obs, warm_start=w), 3))
-    for label, t in (("warm, 40 -> 60 photos", warm40), ("warm, 59 -> 60 photos", warm59)):
+        mission48.append(median_ms(lambda obs=obs, w=first48: fit_parameters(start, obs, warm_start=w), 3))
+    # a mission's learner re-fits after 25 % more photos, warm-started exactly (FitResult.exact_warm_start)
+    for label, t in (("as in a mission, 48 -> 60 photos", mission48), ("warm, 40 -> 60 photos", warm40),
+                     ("warm, 59 -> 60 photos", warm59)):
         wall, cpu = np.median([a for a, _ in t]), np.median([b for _, b in t])
         row(f"M2 17x25 one re-estimation {label} (ms wall / cpu)", f"{wall:.0f} / {cpu:.0f}", "<= 50 ms",
             wall <= 50)

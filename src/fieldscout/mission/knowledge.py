@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..mrf.belief_propagation import Posterior, infer
-from ..mrf.fitting import FitResult, MRFParameters, ParameterPrior, fit_parameters
+from ..mrf.fitting import FitResult, ParameterPrior, fit_parameters
 from ..mrf.model import PairwiseMRF
 
 __all__ = ["LOCAL_UPDATE_HALF", "Learner", "MapKnowledge", "PriorLearner", "describe_prior"]
@@ -64,10 +64,11 @@ class PriorLearner:
 
     def __call__(self, model: PairwiseMRF, observed: dict[int, int],
                  likelihoods: dict[int, NDArray[np.float64]]) -> PairwiseMRF:
-        # the previous parameters start the next fit, but not its kept BP and grid states: a chain
-        # of such warm fits drifted from what a fresh fit of the same photos gives (larvae field,
-        # 10 fits to 67 photos: u1 +0.20 against -0.25, the map CES 0.29 against 0.58)
-        warm: PairwiseMRF | MRFParameters = self.last.parameters if self.last is not None else model
+        # the previous parameters start the next fit, and of its kept state only what continues
+        # exactly (the prequential pass): a chain of fully warm fits drifted from what a fresh
+        # fit of the same photos gives (larvae field, 10 fits to 67 photos: u1 +0.20 against
+        # -0.25, the map CES 0.29 against 0.58)
+        warm: PairwiseMRF | FitResult = self.last.exact_warm_start() if self.last is not None else model
         options: dict[str, Any] = {}
         if self.prior is not None:
             options["prior"] = self.prior

@@ -112,8 +112,10 @@ def bethe_terms(phi, log_phi, msgs, feat, log_t, log_o, inside, degree, counts):
 
 
 @njit(cache=True, nogil=True)
-def predictive_pass(phi, msgs, sendm, plot_r, plot_c, lik, tol, max_sweeps):
-    """Prequential log-likelihood of a sequence of photos under loopy BP, in place.
+def predictive_pass(phi, msgs, sendm, plot_r, plot_c, lik, tol, max_sweeps, total):
+    """Prequential log-likelihood of a sequence of photos under loopy BP, in place, added to
+    ``total`` term by term (a pass continued over more photos sums them in the same order as
+    one pass over all of them: the same bits).
 
     For each photo ``t`` in order: add ``log sum_k b_t(k) lik[t, k]``, where ``b_t`` is the BP
     marginal of plot ``(plot_r[t], plot_c[t])`` given the photos before it, then enter the
@@ -122,7 +124,6 @@ def predictive_pass(phi, msgs, sendm, plot_r, plot_c, lik, tol, max_sweeps):
     (one-hot for an exact camera). Returns the total; ``-inf`` if a photo is impossible.
     """
     k = phi.shape[2]
-    total = 0.0
     for t in range(plot_r.shape[0]):
         r = plot_r[t]
         c = plot_c[t]

@@ -515,7 +515,7 @@ class _GridState:
     betas: NDArray[np.float64]  # (G, 2)
     u1: NDArray[np.float64]  # (K,) the learned class potentials the ``*1`` entries belong to
     loglik: NDArray[np.float64]  # (G,) prequential, u = 0
-    free_log_z: NDArray[np.float64]  # (G,) Bethe log Z of the free model, u = 0 (from aligned0)
+    free_log_z: NDArray[np.float64]  # (G,) Bethe log Z of the free model, u = 0 (aligned0 where ordered, else free0)
     free1_log_z: NDArray[np.float64]  # (G,) the same with u1 (from free1)
     free0: NDArray[np.float64]  # (G, 4, rows, cols, K)
     clamped0: NDArray[np.float64]
@@ -608,7 +608,8 @@ def _bethe_side(layout: _Layout, u: NDArray, evidence: _Evidence, msgs: NDArray,
 
 
 def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tuple, previous: _GridState | None,
-                     key: tuple, betas: NDArray, side: Any) -> tuple[NDArray, NDArray, _GridState]:
+                     key: tuple, betas: NDArray, side: Any, ordered: NDArray[np.bool_]) -> tuple[NDArray, NDArray,
+                                                                                                _GridState]:
     """Log-likelihood of the photos at each grid coupling, for uniform classes and for ``u1``.
 
     Uniform classes (``u = 0``): the prequential BP log-likelihood ``sum_t log P_BP(photo_t |
@@ -616,21 +617,31 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
     only the new ones are entered. Learned classes ``u1``: that plus the difference of Bethe
     evidences between ``u1`` and ``u = 0`` at the same coupling, which tracks the prequential
     difference to 0.1 nats on 60 photos (the Bethe excess depends on the coupling, not on the
-    class potentials). Both Bethe free runs start from the clamped fixed point, so that where
-    BP has several fixed points both evidences come from the photos' phase. Returns both
-    log-likelihood arrays and the new state (arrays writable).
+    class potentials). Where BP has several fixed points (``ordered``), both Bethe free runs
+    start from the clamped fixed point, so that both evidences come from the photos' phase;
+    elsewhere the free run of uniform classes would end on the prequential pass's own starting
+    point, whose Bethe ``log Z`` is then taken once a mission. Returns both log-likelihood arrays
+    and the new state (arrays writable).
     """
     rows, cols = layout.shape
     k = layout.k
     g_count = betas.shape[0]
     known = 0
+    # a prequential-only state (FitResult.exact_warm_start) keeps the pass, not the Bethe runs
+    fresh_sides = previous is None or previous.u1.size == 0
     if previous is not None and previous.key == key and previous.photos == seq[:len(previous.photos)]:
         known = len(previous.photos)
-        loglik, free_log_z, free1_log_z, free0, clamped0, aligned0, free1, clamped1 = (
-            np.array(a, copy=True) for a in (previous.loglik, previous.free_log_z, previous.free1_log_z,
-                                             previous.free0, previous.clamped0, previous.aligned0, previous.free1,
-                                             previous.clamped1))
+        loglik, free0, clamped0 = (np.array(a, copy=True) for a in (previous.loglik, previous.free0,
+                                                                     previous.clamped0))
+        if fresh_sides:
+            free_log_z, free1_log_z = np.array(previous.free_log_z, copy=True), np.zeros(g_count)
+            aligned0, free1, clamped1 = (np.empty_like(free0) for _ in range(3))
+        else:
+            free_log_z, free1_log_z, aligned0, free1, clamped1 = (
+                np.array(a, copy=True) for a in (previous.free_log_z, previous.free1_log_z, previous.aligned0,
+                                                 previous.free1, previous.clamped1))
     else:
+        fresh_sides = True
         loglik, free_log_z, free1_log_z = np.zeros(g_count), np.zeros(g_count), np.zeros(g_count)
         free0 = np.full((g_count, 4, rows, cols, k), 1.0 / k)
         clamped0, aligned0, free1, clamped1 = free0.copy(), free0.copy(), free0.copy(), free0.copy()
@@ -652,15 +663,19 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
             _converge(uniform, free0[g], sendm, side)
             clamped0[g] = free0[g]
         phi = entered.copy()
-        loglik[g] += _fitting_kernels.predictive_pass(phi, clamped0[g], sendm, plot_r, plot_c, lik, PASS_TOL, 200)
+        loglik[g] = _fitting_kernels.predictive_pass(phi, clamped0[g], sendm, plot_r, plot_c, lik, PASS_TOL, 200,
+                                                     float(loglik[g]))
         # the pass leaves every message within PASS_TOL of its fixed point, and the Bethe
         # log Z is stationary there: no global run needed
         c0 = _bethe_side(layout, zero, evidence, clamped0[g], log_t, log_o, side, converge=False)[0]
-        if known == 0:
+        if fresh_sides:
             aligned0[g], clamped1[g], free1[g] = clamped0[g], clamped0[g], clamped0[g]
-            free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, side)[0]
+            if ordered[g]:
+                free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, side)[0]
+            elif known == 0:  # one fixed point, photo-free: free0, within the grid's tolerance
+                free_log_z[g] = _bethe_side(layout, zero, none, free0[g], log_t, log_o, side, converge=False)[0]
         # the free model with u1 is photo-free (known > 0: previous is set)
-        if known == 0 or (previous is not None and not np.array_equal(u1, previous.u1)):
+        if fresh_sides or (previous is not None and not np.array_equal(u1, previous.u1)):
             free1_log_z[g] = _bethe_side(layout, u1, none, free1[g], log_t, log_o, side)[0]
         excess = (_bethe_side(layout, u1, evidence, clamped1[g], log_t, log_o, side)[0] - free1_log_z[g]
                   - c0 + free_log_z[g])
@@ -774,6 +789,21 @@ class FitResult:
     coupling_weights: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
     unequal_classes_weight: float = 1.0
     state: Any = field(default=None, repr=False)
+
+    def exact_warm_start(self) -> FitResult:
+        """This result with only the state a warm start reproduces exactly: the coupling grid's
+        prequential pass (uniform classes), which the next fit continues over the new photos
+        only, and its photo-free evidences. The next fit then gives the same bits as one warm-started from
+        ``self.parameters`` alone, at less cost; the Bethe runs, whose warm starts drift from a
+        fresh fit's along a chain of fits, start afresh."""
+        kept = self.state
+        if not isinstance(kept, _FitState) or kept.grid.photos == ():
+            return dataclasses.replace(self, state=None)
+        g = kept.grid
+        empty = np.zeros(0)
+        grid = _GridState(g.key, g.photos, g.betas, empty, g.loglik, g.free_log_z, empty, g.free0, g.clamped0, empty,
+                          empty, empty)
+        return dataclasses.replace(self, state=_FitState(grid, empty, empty))
 
 
 def _start(model: PairwiseMRF, warm_start: Any, pair_form: PairForm | None,
@@ -959,7 +989,7 @@ def fit_parameters(
                                                    _kept(kept, "ref_hessian", (k - 1, k - 1)))
         u1 = np.concatenate([[0.0], z[:k - 1]])
         z_ref_fit = z[:k - 1].copy()
-        if grid_prev is not None and np.abs(u1 - grid_prev.u1).max() < U1_REUSE:
+        if grid_prev is not None and grid_prev.u1.size and np.abs(u1 - grid_prev.u1).max() < U1_REUSE:
             u1 = np.array(grid_prev.u1)  # the grid's learned-class runs stay valid: no free reruns
         alpha = prior.class_pseudo_counts
         q = prior.unequal_classes_prob
@@ -967,8 +997,9 @@ def fit_parameters(
                  - 0.5 * float(np.linalg.slogdet(-h_u)[1])) if alpha > 0 else 0.0
         # 2. couplings: likelihood on the grid for uniform and for learned classes
         grid_side = _Side(_Evidence.none(layout), np.zeros(0), max(bp_tol, GRID_TOL), bp_max_iters)
+        ordered = np.asarray(_ordered_couplings(k, start.pair_form, tuple(map(tuple, betas.tolist()))))
         loglik0, loglik1, grid_state = _predictive_grid(
-            layout, u1, evidence, seq, grid_prev, key, betas, grid_side)
+            layout, u1, evidence, seq, grid_prev, key, betas, grid_side, ordered)
         n_axis = len(COUPLING_STEPS)
         log_axis = np.log(np.asarray(COUPLING_STEPS) * prior.beta)
         fine, lik0 = _refine(log_axis, loglik0.reshape(n_axis, n_axis))
@@ -976,7 +1007,6 @@ def fit_parameters(
         fine_betas = np.exp(np.stack(np.meshgrid(fine, fine, indexing="ij"), axis=-1).reshape(-1, 2))
         log_prior = _grid_log_prior(prior, fine_betas)
         if prior.exclude_ordered:  # BP's ordered phase: see ParameterPrior
-            ordered = np.asarray(_ordered_couplings(k, start.pair_form, tuple(map(tuple, betas.tolist()))))
             nearest = np.rint((np.arange(fine.size)) / REFINE).astype(int)
             coarse = ordered.reshape(n_axis, n_axis)[nearest[:, None], nearest[None, :]].ravel()
             log_prior = np.where(coarse, -np.inf, log_prior)
@@ -1010,8 +1040,9 @@ def fit_parameters(
     ref_unary, ref_hessian = (np.concatenate([[0.0], z_ref_fit]), h_u) if method == "predictive" else (empty, empty)
     state = _FitState(grid_state, bethe.free.msgs, bethe.clamped.msgs, ref.free.msgs, ref.clamped.msgs,
                       ref_unary, ref_hessian, h_fit, fit_unary)
-    for a in (*dataclasses.astuple(grid_state)[2:], *dataclasses.astuple(state)[1:]):
-        a.setflags(write=False)
+    for owner, start_at in ((grid_state, 2), (state, 1)):  # not astuple: it deep-copies every array
+        for f in dataclasses.fields(owner)[start_at:]:
+            getattr(owner, f.name).setflags(write=False)
     log.info("fit (%s): %d photos, %d Newton steps, %d BP sweeps -> beta_t %.3g beta_o %.3g", method,
              bethe.clamped.evidence.count, steps, sweeps, params.beta_t, params.beta_o)
     return FitResult(params, params.build(grid, model.mask), method, value, steps, converged, sweeps,
@@ -1095,7 +1126,7 @@ def predictive_log_evidence(
     plot_r = np.array([p // cols for p, _ in seq], dtype=np.int64)
     plot_c = np.array([p % cols for p, _ in seq], dtype=np.int64)
     lik = np.array([v for _, v in seq], dtype=np.float64).reshape(len(seq), k)
-    return float(_fitting_kernels.predictive_pass(phi, msgs, sendm, plot_r, plot_c, lik, pass_tol, 200))
+    return float(_fitting_kernels.predictive_pass(phi, msgs, sendm, plot_r, plot_c, lik, pass_tol, 200, 0.0))
 
 
 # ------------------------------------------------------------------------------ full maps
