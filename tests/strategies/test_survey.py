@@ -39,6 +39,37 @@ def test_photo_values_match_full_grid_inference(field):
         np.testing.assert_allclose(pv.now[t][on], post.max_marginals()[j], atol=1e-9)
 
 
+@pytest.mark.parametrize("name", ["m1", "m2"])
+def test_the_survey_photo_values_stay_close_to_full_grid_inference(name):
+    """The survey's smaller windows (0.75 of the influence extent) and looser BP (3e-3) keep
+    every a(i, j) they record within 0.01 of the full-grid answer, and within the window of
+    the full extent (M2's 4 x 8 half-widths: 3 x 6)."""
+    from fieldscout.strategies.survey import PHOTO_VALUE_TOL, photo_value_window
+
+    model = fs.mrf.MODELS[name](fs.FieldGrid(13, 21))
+    truth = model.sample(1, seed=4)[0].ravel()
+    obs = {p: int(truth[p]) for p in (14, 100, 150, 230)}
+    post = model.posterior(obs)
+    half = photo_value_window(model)
+    full_half = influence_extent(model)
+    assert all(0 < h <= f for h, f in zip(half, full_half, strict=True))
+    if name == "m2":
+        assert half == (3, 6)
+    cand = np.array([0, 52, 136, 170, 272])
+    pv = photo_value_windows(post, cand, half, bp_margin=0, tol=PHOTO_VALUE_TOL)
+    g = model.grid
+    dr, dc = pv.offsets()
+    worst = 0.0
+    for t, i in enumerate(cand):
+        p = post.marginals[i]
+        full = sum(p[y] * post.observe({int(i): y}).max_marginals() for y in range(4) if p[y] > 0)
+        r, c = divmod(int(i), g.cols)
+        on = (r + dr >= 0) & (r + dr < g.rows) & (c + dc >= 0) & (c + dc < g.cols)
+        j = ((r + dr) * g.cols + (c + dc))[on]
+        worst = max(worst, float(np.max(np.abs(pv.expected[t][on] - full[j]))))
+    assert worst < 0.01
+
+
 def test_a_noisy_camera_tells_less(field):
     model, _ = field
     post = model.posterior()

@@ -793,9 +793,9 @@ class FitResult:
     def exact_warm_start(self) -> FitResult:
         """This result with only the state a warm start reproduces exactly: the coupling grid's
         prequential pass (uniform classes), which the next fit continues over the new photos
-        only, and its photo-free evidences. The next fit then gives the same bits as one warm-started from
-        ``self.parameters`` alone, at less cost; the Bethe runs, whose warm starts drift from a
-        fresh fit's along a chain of fits, start afresh."""
+        only, and its photo-free evidences. The next fit then gives the same bits as one
+        warm-started from ``self.parameters`` alone, at less cost; the Bethe runs, whose warm
+        starts drift from a fresh fit's along a chain of fits, start afresh."""
         kept = self.state
         if not isinstance(kept, _FitState) or kept.grid.photos == ():
             return dataclasses.replace(self, state=None)
@@ -907,6 +907,8 @@ def fit_parameters(
         BP messages and, when its photos are the first of these, the predictive grid (only the
         new photos are entered). The result is a deterministic function of the inputs and
         this warm start: replaying the same sequence of calls reproduces it bit for bit.
+        :meth:`FitResult.exact_warm_start` keeps only the grid's prequential pass: the same
+        bits as a warm start from the parameters alone, for less work (what a mission uses).
     pair_form : {"linear", "potts"}, optional
         Default: that of the start (linear for models outside the family).
     max_steps, step_tol

@@ -266,8 +266,8 @@ class Survey(StrategyBase):
         """Photos until the next re-plan: the plan's photos spread over the re-plans still
         allowed (``max_replans`` in the whole mission), at least ``replan_every``. Spreading the
         plan over ``max_replans`` afresh at each re-plan gave 20-25 re-plans instead of 12 (with
-        ``max_replans`` 12; the plan shrinks, and so does the spacing) and about twice the mission's CPU, with no CES
-        to show for it."""
+        ``max_replans`` 12; the plan shrinks, and so does the spacing) and about twice the
+        mission's CPU, with no CES to show for it."""
         left = max(self.max_replans - self.replans, 1)
         return max(self.replan_every, -(-planned // left))
 
