@@ -19,20 +19,26 @@ def field():
     return model, model.sample(1, seed=8)[0]
 
 
+def _full_grid_photo_value(post, pv, i):
+    """The window cells of candidate ``i`` that lie on the grid, their plots, and the expected
+    max-marginal of every plot after photographing ``i``, by full-grid BP for each outcome."""
+    g = post.grid
+    dr, dc = pv.offsets()
+    p = post.marginals[i]
+    full = sum(p[y] * post.observe({i: y}).max_marginals() for y in range(post.model.n_classes) if p[y] > 0)
+    r, c = divmod(i, g.cols)
+    on = (r + dr >= 0) & (r + dr < g.rows) & (c + dc >= 0) & (c + dc < g.cols)
+    return on, ((r + dr) * g.cols + (c + dc))[on], full
+
+
 def test_photo_values_match_full_grid_inference(field):
     model, truth = field
     obs = {5: int(truth.ravel()[5]), 60: int(truth.ravel()[60])}
     post = model.posterior(obs)
     cand = np.array([0, 30, 61, 107])
     pv = photo_value_windows(post, cand, (4, 4), bp_margin=2)
-    g = model.grid
-    dr, dc = pv.offsets()
     for t, i in enumerate(cand):
-        p = post.marginals[i]
-        full = sum(p[y] * post.observe({int(i): y}).max_marginals() for y in range(4) if p[y] > 0)
-        r, c = divmod(int(i), g.cols)
-        on = (r + dr >= 0) & (r + dr < g.rows) & (c + dc >= 0) & (c + dc < g.cols)
-        j = ((r + dr) * g.cols + (c + dc))[on]
+        on, j, full = _full_grid_photo_value(post, pv, int(i))
         assert np.max(np.abs(pv.expected[t][on] - full[j])) < 3e-3
         assert pv.expected[t][4, 4] == pytest.approx(1.0)  # the photographed plot is then known
         assert np.all(np.isnan(pv.expected[t][~on]))
@@ -57,15 +63,9 @@ def test_the_survey_photo_values_stay_close_to_full_grid_inference(name):
         assert half == (3, 6)
     cand = np.array([0, 52, 136, 170, 272])
     pv = photo_value_windows(post, cand, half, bp_margin=0, tol=PHOTO_VALUE_TOL)
-    g = model.grid
-    dr, dc = pv.offsets()
     worst = 0.0
     for t, i in enumerate(cand):
-        p = post.marginals[i]
-        full = sum(p[y] * post.observe({int(i): y}).max_marginals() for y in range(4) if p[y] > 0)
-        r, c = divmod(int(i), g.cols)
-        on = (r + dr >= 0) & (r + dr < g.rows) & (c + dc >= 0) & (c + dc < g.cols)
-        j = ((r + dr) * g.cols + (c + dc))[on]
+        on, j, full = _full_grid_photo_value(post, pv, int(i))
         worst = max(worst, float(np.max(np.abs(pv.expected[t][on] - full[j]))))
     assert worst < 0.01
 
