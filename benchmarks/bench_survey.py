@@ -58,6 +58,7 @@ def _fly(job: tuple) -> dict:
     est = res.estimate.ravel()
     return {"ces": res.summary["ces"], "ring": float(np.mean(est[ring] == truth.ravel()[ring])),
             "photos": res.summary["observations"], "cpu": cpu, "decision_ms": res.summary["decision_ms_median"],
+            "decision_ms_max": res.summary["decision_ms_max"],
             "replans": res.summary["replans"], "decided": res.summary.get("decided", {}),
             "curve": [(r["energy_j"], r["ces"]) for r in res.trace]}
 
@@ -144,7 +145,10 @@ def main() -> None:
                       f"{np.mean([a['ces'] for a in s]):.4f}  diff {_mean_se(d)} (target >= +{target:.3f}: "
                       f"{'met' if d.mean() >= target else 'MISSED'})  ring diff {_mean_se(ring)} "
                       f"({'>= 0' if ring.mean() >= 0 else 'BELOW'})  photos {np.mean([a['photos'] for a in s]):.0f}"
-                      f"/{np.mean([b['photos'] for b in lat]):.0f}  cpu {np.median([a['cpu'] for a in s]):.2f} s  "
+                      f"/{np.mean([b['photos'] for b in lat]):.0f}  cpu {np.median([a['cpu'] for a in s]):.2f} s "
+                      # a worker's first mission of a case plans the take-off afresh (later ones reuse it)
+                      f"(max {max(a['cpu'] for a in s):.2f} s, slowest decision "
+                      f"{max(a['decision_ms_max'] for a in s) / 1000:.2f} s)  "
                       f"decision {np.median([a['decision_ms'] for a in s]):.1f} ms  shares {shares}  "
                       f"[{time.perf_counter() - t0:.0f} s]", flush=True)
                 if "match" in cases and cost_model == "energy" and budget == 60_000.0 and not noise:
