@@ -216,31 +216,33 @@ def test_warm_start_reuses_the_grid_and_agrees_with_a_cold_fit(small_case):
     assert shuffled.parameters.beta_t == pytest.approx(cold.parameters.beta_t, rel=0.2)
 
 
-@pytest.mark.parametrize("noisy", [False, True])
-def test_exact_warm_start_gives_the_same_bits_as_a_parameters_warm_start(small_case, noisy):
+@pytest.mark.parametrize(("noisy", "pair_form"), [(False, "linear"), (True, "linear"), (False, "potts")])
+def test_exact_warm_start_gives_the_same_bits_as_a_parameters_warm_start(small_case, noisy, pair_form):
     """A mission's chain of fits (8, 10, 13, ... photos): continuing the prequential pass changes
     the cost only, not one bit of the estimates."""
     grid, _, obs = small_case
-    start = MRFParameters.default(3).build(grid)
+    start = MRFParameters.default(3, pair_form=pair_form).build(grid)
     confusion = np.array([[0.8, 0.2, 0.0], [0.1, 0.8, 0.1], [0.0, 0.2, 0.8]])
     rng = np.random.default_rng(3)
     items = list(obs.items())
     soft = {p: confusion[:, rng.choice(3, p=confusion[c])] for p, c in items}
 
-    def chain(exact: bool) -> list:
-        out, last = [], None
+    def chain(exact: bool) -> tuple[list, int]:
+        out, last, sweeps = [], None, 0
         for n in (8, 10, 13, 17, 22, 28, 35, 40):
             photos_now = dict(items[:n])
             evidence = {"likelihoods": {p: soft[p] for p in photos_now}} if noisy else {"observations": photos_now}
             warm = start if last is None else (last.exact_warm_start() if exact else last.parameters)
             last = fit_parameters(start, **evidence, warm_start=warm)
             out.append((last.parameters, last.log_evidence, last.unequal_classes_weight))
-        return out
+            sweeps += last.sweeps
+        return out, sweeps
 
-    plain = chain(False)
-    exact = chain(True)
+    plain, plain_sweeps = chain(False)
+    exact, exact_sweeps = chain(True)
     assert exact == plain  # Python floats: bit for bit
     assert len({p for p, _, _ in plain}) > 1  # the chain did move
+    assert exact_sweeps < plain_sweeps  # and the grid's free runs were not redone
 
 
 def test_noisy_camera_likelihoods_are_accepted(small_case):

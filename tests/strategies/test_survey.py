@@ -11,6 +11,7 @@ from fieldscout.mission import read_journal, run_mission
 from fieldscout.mrf.clamped import photo_value_windows
 from fieldscout.quality import influence_extent
 from fieldscout.strategies.coverage import CoverageValues, plan_coverage, route_budget
+from fieldscout.strategies.survey import PHOTO_VALUE_TOL, photo_value_window
 
 
 @pytest.fixture(scope="module")
@@ -47,11 +48,9 @@ def test_photo_values_match_full_grid_inference(field):
 
 @pytest.mark.parametrize("name", ["m1", "m2"])
 def test_the_survey_photo_values_stay_close_to_full_grid_inference(name):
-    """The survey's smaller windows (0.75 of the influence extent) and looser BP (3e-3) keep
-    every a(i, j) they record within 0.01 of the full-grid answer, and within the window of
-    the full extent (M2's 4 x 8 half-widths: 3 x 6)."""
-    from fieldscout.strategies.survey import PHOTO_VALUE_TOL, photo_value_window
-
+    """The survey's smaller windows (0.75 of the influence extent; M2's 4 x 8 half-widths give
+    3 x 6) and looser BP (3e-3) keep every a(i, j) they record within 0.01 of the full-grid
+    answer."""
     model = fs.mrf.MODELS[name](fs.FieldGrid(13, 21))
     truth = model.sample(1, seed=4)[0].ravel()
     obs = {p: int(truth[p]) for p in (14, 100, 150, 230)}

@@ -515,7 +515,7 @@ class _GridState:
     betas: NDArray[np.float64]  # (G, 2)
     u1: NDArray[np.float64]  # (K,) the learned class potentials the ``*1`` entries belong to
     loglik: NDArray[np.float64]  # (G,) prequential, u = 0
-    free_log_z: NDArray[np.float64]  # (G,) Bethe log Z of the free model, u = 0 (aligned0 where ordered, else free0)
+    free_log_z: NDArray[np.float64]  # (G,) Bethe log Z of the free model, u = 0 (from aligned0)
     free1_log_z: NDArray[np.float64]  # (G,) the same with u1 (from free1)
     free0: NDArray[np.float64]  # (G, 4, rows, cols, K)
     clamped0: NDArray[np.float64]
@@ -608,8 +608,7 @@ def _bethe_side(layout: _Layout, u: NDArray, evidence: _Evidence, msgs: NDArray,
 
 
 def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tuple, previous: _GridState | None,
-                     key: tuple, betas: NDArray, side: Any, ordered: NDArray[np.bool_]) -> tuple[NDArray, NDArray,
-                                                                                                _GridState]:
+                     key: tuple, betas: NDArray, side: Any) -> tuple[NDArray, NDArray, _GridState]:
     """Log-likelihood of the photos at each grid coupling, for uniform classes and for ``u1``.
 
     Uniform classes (``u = 0``): the prequential BP log-likelihood ``sum_t log P_BP(photo_t |
@@ -617,24 +616,25 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
     only the new ones are entered. Learned classes ``u1``: that plus the difference of Bethe
     evidences between ``u1`` and ``u = 0`` at the same coupling, which tracks the prequential
     difference to 0.1 nats on 60 photos (the Bethe excess depends on the coupling, not on the
-    class potentials). Where BP has several fixed points (``ordered``), both Bethe free runs
-    start from the clamped fixed point, so that both evidences come from the photos' phase;
-    elsewhere the free run of uniform classes would end on the prequential pass's own starting
-    point, whose Bethe ``log Z`` is then taken once a mission. Returns both log-likelihood arrays
-    and the new state (arrays writable).
+    class potentials). Both Bethe free runs start from the clamped fixed point, so that where
+    BP has several fixed points both evidences come from the photos' phase (the linear form has
+    two even where the order probe sees none: a middle-class phase from the uniform start, the
+    photos' from the clamped one). Returns both log-likelihood arrays and the new state (arrays
+    writable).
     """
     rows, cols = layout.shape
     k = layout.k
     g_count = betas.shape[0]
     known = 0
-    # a prequential-only state (FitResult.exact_warm_start) keeps the pass, not the Bethe runs
+    # a prequential-only state (FitResult.exact_warm_start: u1 empty) keeps the pass, not the
+    # Bethe runs
     fresh_sides = previous is None or previous.u1.size == 0
     if previous is not None and previous.key == key and previous.photos == seq[:len(previous.photos)]:
         known = len(previous.photos)
         loglik, free0, clamped0 = (np.array(a, copy=True) for a in (previous.loglik, previous.free0,
                                                                      previous.clamped0))
         if fresh_sides:
-            free_log_z, free1_log_z = np.array(previous.free_log_z, copy=True), np.zeros(g_count)
+            free_log_z, free1_log_z = np.zeros(g_count), np.zeros(g_count)
             aligned0, free1, clamped1 = (np.empty_like(free0) for _ in range(3))
         else:
             free_log_z, free1_log_z, aligned0, free1, clamped1 = (
@@ -670,10 +670,7 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
         c0 = _bethe_side(layout, zero, evidence, clamped0[g], log_t, log_o, side, converge=False)[0]
         if fresh_sides:
             aligned0[g], clamped1[g], free1[g] = clamped0[g], clamped0[g], clamped0[g]
-            if ordered[g]:
-                free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, side)[0]
-            elif known == 0:  # one fixed point, photo-free: free0, within the grid's tolerance
-                free_log_z[g] = _bethe_side(layout, zero, none, free0[g], log_t, log_o, side, converge=False)[0]
+            free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, side)[0]
         # the free model with u1 is photo-free (known > 0: previous is set)
         if fresh_sides or (previous is not None and not np.array_equal(u1, previous.u1)):
             free1_log_z[g] = _bethe_side(layout, u1, none, free1[g], log_t, log_o, side)[0]
@@ -792,17 +789,17 @@ class FitResult:
 
     def exact_warm_start(self) -> FitResult:
         """This result with only the state a warm start reproduces exactly: the coupling grid's
-        prequential pass (uniform classes), which the next fit continues over the new photos
-        only, and its photo-free evidences. The next fit then gives the same bits as one
-        warm-started from ``self.parameters`` alone, at less cost; the Bethe runs, whose warm
-        starts drift from a fresh fit's along a chain of fits, start afresh."""
+        prequential pass (uniform classes), which the next fit (same options) continues over the
+        new photos only. The next fit then gives the same estimates, bit for bit, as one
+        warm-started from ``self.parameters`` alone (fewer BP sweeps); the Bethe runs, whose
+        warm starts drift from a fresh fit's along a chain of fits, start afresh."""
         kept = self.state
         if not isinstance(kept, _FitState) or kept.grid.photos == ():
             return dataclasses.replace(self, state=None)
-        g = kept.grid
         empty = np.zeros(0)
-        grid = _GridState(g.key, g.photos, g.betas, empty, g.loglik, g.free_log_z, empty, g.free0, g.clamped0, empty,
-                          empty, empty)
+        # an empty u1 marks a prequential-only state (see _predictive_grid)
+        grid = dataclasses.replace(kept.grid, u1=empty, free_log_z=empty, free1_log_z=empty, aligned0=empty,
+                                   free1=empty, clamped1=empty)
         return dataclasses.replace(self, state=_FitState(grid, empty, empty))
 
 
@@ -908,7 +905,8 @@ def fit_parameters(
         new photos are entered). The result is a deterministic function of the inputs and
         this warm start: replaying the same sequence of calls reproduces it bit for bit.
         :meth:`FitResult.exact_warm_start` keeps only the grid's prequential pass: the same
-        bits as a warm start from the parameters alone, for less work (what a mission uses).
+        estimates as a warm start from the parameters alone (with the same options), for less
+        work (what a mission uses).
     pair_form : {"linear", "potts"}, optional
         Default: that of the start (linear for models outside the family).
     max_steps, step_tol
@@ -978,7 +976,9 @@ def fit_parameters(
     else:
         betas = np.array([(bt, bo) for bt in np.asarray(COUPLING_STEPS) * prior.beta
                           for bo in np.asarray(COUPLING_STEPS) * prior.beta])
-        key = (layout.shape, k, start.pair_form, layout.inside.tobytes(), betas.tobytes())
+        # the grid's BP settings too: the kept messages are converged to them
+        key = (layout.shape, k, start.pair_form, layout.inside.tobytes(), betas.tobytes(),
+               max(bp_tol, GRID_TOL), bp_max_iters)
         seq = _photo_sequence(k, obs, soft)
         grid_prev = kept.grid if isinstance(kept, _FitState) and kept.grid.key == key else None
         # 1. class potentials at the weakest grid coupling, nearly independent plots (where
@@ -999,9 +999,8 @@ def fit_parameters(
                  - 0.5 * float(np.linalg.slogdet(-h_u)[1])) if alpha > 0 else 0.0
         # 2. couplings: likelihood on the grid for uniform and for learned classes
         grid_side = _Side(_Evidence.none(layout), np.zeros(0), max(bp_tol, GRID_TOL), bp_max_iters)
-        ordered = np.asarray(_ordered_couplings(k, start.pair_form, tuple(map(tuple, betas.tolist()))))
         loglik0, loglik1, grid_state = _predictive_grid(
-            layout, u1, evidence, seq, grid_prev, key, betas, grid_side, ordered)
+            layout, u1, evidence, seq, grid_prev, key, betas, grid_side)
         n_axis = len(COUPLING_STEPS)
         log_axis = np.log(np.asarray(COUPLING_STEPS) * prior.beta)
         fine, lik0 = _refine(log_axis, loglik0.reshape(n_axis, n_axis))
@@ -1009,6 +1008,7 @@ def fit_parameters(
         fine_betas = np.exp(np.stack(np.meshgrid(fine, fine, indexing="ij"), axis=-1).reshape(-1, 2))
         log_prior = _grid_log_prior(prior, fine_betas)
         if prior.exclude_ordered:  # BP's ordered phase: see ParameterPrior
+            ordered = np.asarray(_ordered_couplings(k, start.pair_form, tuple(map(tuple, betas.tolist()))))
             nearest = np.rint((np.arange(fine.size)) / REFINE).astype(int)
             coarse = ordered.reshape(n_axis, n_axis)[nearest[:, None], nearest[None, :]].ravel()
             log_prior = np.where(coarse, -np.inf, log_prior)

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
@@ -285,7 +286,7 @@ class Survey(StrategyBase):
 #: The survey's photo values ``a(i, j)`` are computed in windows of this share of the model's
 #: influence extent (M2: 3 x 6 half-widths instead of 4 x 8), with windowed BP stopped at
 #: :data:`PHOTO_VALUE_TOL`. Paired against the full extent and tol 1e-3 (30 fields per case, with
-#: ``max_replans`` 12 -> 6): CES -0.0007 to +0.0042, every case within its SE, at 41-59 % of the
+#: ``max_replans`` 12 -> 6): CES -0.0027 to +0.0053, every case within its SE, at 20-58 % of the
 #: mission's CPU (``docs/reproduction.md``).
 PHOTO_VALUE_WINDOW_SHARE = 0.75
 PHOTO_VALUE_TOL = 3e-3
@@ -294,7 +295,9 @@ PHOTO_VALUE_TOL = 3e-3
 def photo_value_window(model: Any) -> tuple[int, int]:
     """The survey's photo-value window half-widths (rows, cols) for ``model``."""
     rows, cols = influence_extent(model)
-    return (max(1, round(rows * PHOTO_VALUE_WINDOW_SHARE)), max(1, round(cols * PHOTO_VALUE_WINDOW_SHARE)))
+    # half up (round() would take 4.5 to 4 and 7.5 to 8)
+    return (max(1, math.floor(rows * PHOTO_VALUE_WINDOW_SHARE + 0.5)),
+            max(1, math.floor(cols * PHOTO_VALUE_WINDOW_SHARE + 0.5)))
 
 
 def _weights(grid: FieldGrid, model: Any, edge_weight: float) -> np.ndarray | None:
