@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
@@ -295,9 +294,8 @@ PHOTO_VALUE_TOL = 3e-3
 def photo_value_window(model: Any) -> tuple[int, int]:
     """The survey's photo-value window half-widths (rows, cols) for ``model``."""
     rows, cols = influence_extent(model)
-    # half up (round() would take 4.5 to 4 and 7.5 to 8)
-    return (max(1, math.floor(rows * PHOTO_VALUE_WINDOW_SHARE + 0.5)),
-            max(1, math.floor(cols * PHOTO_VALUE_WINDOW_SHARE + 0.5)))
+    # Python's round (halves to even: 4.5 -> 4, 7.5 -> 8) is what the benchmarks measured
+    return (max(1, round(rows * PHOTO_VALUE_WINDOW_SHARE)), max(1, round(cols * PHOTO_VALUE_WINDOW_SHARE)))
 
 
 def _weights(grid: FieldGrid, model: Any, edge_weight: float) -> np.ndarray | None:
