@@ -46,9 +46,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..grid import FieldGrid
+from ..mrf.belief_propagation import Posterior
 from ..quality import influence_extent
 from ..validation import check_bool, check_integer, check_number
 from .base import MissionView, StrategyBase
@@ -245,15 +247,14 @@ class Survey(StrategyBase):
         if self.choice_.objective is None:  # the design alone: nothing to re-plan
             return committed
         post = view.posterior
-        half = photo_value_window(view.model)
         prev = getattr(self, "values_", None)
-        if prev is not None and prev[0].model is view.model and prev[1].half == half:
-            values = prev[1].updated(prev[0], post, half, outcome_likelihoods=view.camera, tol=PHOTO_VALUE_TOL)
+        if prev is not None and prev[0].model is view.model:  # same model: the same window
+            values = prev[1].updated(prev[0], post, photo_value_window(view.model), outcome_likelihoods=view.camera,
+                                     tol=PHOTO_VALUE_TOL)
         else:  # the first re-plan, or the prior was re-estimated: everything moved
             cands = thinned_candidates(post, view.cost_model, view.remaining_budget, view.position, view.launch,
                                        keep=committed)
-            values = CoverageValues.from_posterior(post, half, cands, outcome_likelihoods=view.camera,
-                                                   tol=PHOTO_VALUE_TOL)
+            values = _photo_values(post, cands, view.camera)
         self.values_ = (post, values)
         plan = plan_coverage(values, view.grid, view.cost_model, budget=view.remaining_budget, start=view.position,
                              launch=view.launch, slots=view.left_to_observe,
@@ -296,6 +297,14 @@ def photo_value_window(model: Any) -> tuple[int, int]:
     rows, cols = influence_extent(model)
     # Python's round (halves to even: 4.5 -> 4, 7.5 -> 8) is what the benchmarks measured
     return (max(1, round(rows * PHOTO_VALUE_WINDOW_SHARE)), max(1, round(cols * PHOTO_VALUE_WINDOW_SHARE)))
+
+
+def _photo_values(posterior: Posterior, candidates: NDArray[np.int64] | None,
+                  camera: NDArray[np.float64] | None) -> CoverageValues:
+    """The survey's photo values, at take-off and in the re-plans alike (a large field's first
+    re-plan updates the take-off's, so both must use one window and tolerance)."""
+    return CoverageValues.from_posterior(posterior, photo_value_window(posterior.model), candidates,
+                                         outcome_likelihoods=camera, tol=PHOTO_VALUE_TOL)
 
 
 def _weights(grid: FieldGrid, model: Any, edge_weight: float) -> np.ndarray | None:
@@ -341,8 +350,7 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             keep = np.concatenate([np.asarray(d[2], dtype=np.int64) for d in designs if d[0] < 1.0] + [
                 np.zeros(0, dtype=np.int64)])
             cands = thinned_candidates(view.posterior, cm, budget, start, launch, keep=keep) if large else None
-            values = CoverageValues.from_posterior(view.posterior, photo_value_window(model), cands,
-                                                   outcome_likelihoods=view.camera, tol=PHOTO_VALUE_TOL)
+            values = _photo_values(view.posterior, cands, view.camera)
         in_design = set(committed)
         for objective in objectives:
             for weight in weights_tried:
