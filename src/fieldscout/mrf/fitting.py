@@ -626,11 +626,12 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
     k = layout.k
     g_count = betas.shape[0]
     known = 0
-    # a prequential-only state (FitResult.exact_warm_start: u1 empty) keeps the pass, not the
-    # Bethe runs
-    fresh_sides = previous is None or previous.u1.size == 0
+    # the Bethe runs start afresh unless a whole state is continued (FitResult.exact_warm_start
+    # keeps the prequential pass only, and marks it with an empty u1)
+    fresh_sides = True
     if previous is not None and previous.key == key and previous.photos == seq[:len(previous.photos)]:
         known = len(previous.photos)
+        fresh_sides = previous.u1.size == 0
         loglik, free0, clamped0 = (np.array(a, copy=True) for a in (previous.loglik, previous.free0,
                                                                      previous.clamped0))
         if fresh_sides:
@@ -641,7 +642,6 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
                 np.array(a, copy=True) for a in (previous.free_log_z, previous.free1_log_z, previous.aligned0,
                                                  previous.free1, previous.clamped1))
     else:
-        fresh_sides = True
         loglik, free_log_z, free1_log_z = np.zeros(g_count), np.zeros(g_count), np.zeros(g_count)
         free0 = np.full((g_count, 4, rows, cols, k), 1.0 / k)
         clamped0, aligned0, free1, clamped1 = free0.copy(), free0.copy(), free0.copy(), free0.copy()
