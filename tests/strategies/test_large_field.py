@@ -1,6 +1,7 @@
 """The survey on a large field: windows shared, candidates thinned, designs ranked without sampled
 fields, and a whole mission within its budget (no timing here: see benchmarks/bench_large_field.py)."""
 
+import numba
 import numpy as np
 import pytest
 
@@ -9,6 +10,7 @@ from fieldscout.costs import energy_cost_model, paper_cost_model
 from fieldscout.mission import run_mission
 from fieldscout.mrf.clamped import drawn_utilities, photo_value_windows
 from fieldscout.strategies import designs as D
+from fieldscout.strategies import survey
 from fieldscout.strategies.coverage import (
     LARGE_FIELD_PLOTS,
     CoverageValues,
@@ -55,6 +57,56 @@ def test_drawn_utilities_average_the_predictive():
     again = drawn_utilities(prior, [[plot], []], u[:3], tol=1e-6)
     np.testing.assert_array_equal(again[0], drawn[:3])
     np.testing.assert_allclose(again[1], prior.utility(), rtol=1e-9)
+
+
+def test_drawn_scores_draw_a_set_once(monkeypatch):
+    model = fs.mrf.m1(fs.FieldGrid(12, 14))
+    D.clear_design_cache()
+    sets = [np.arange(0, 168, 7), np.arange(3, 168, 11), np.arange(1, 168, 5)]
+    fresh = D.drawn_scores(model, sets, 3, seed=5)
+    D.clear_design_cache()
+    calls = []
+    real = D.drawn_utilities
+    monkeypatch.setattr(D, "drawn_utilities", lambda post, plot_sets, u: calls.append(len(plot_sets)) or real(
+        post, plot_sets, u))
+    # one set first, then all three (and a repeat): the same rows as in one call, each set drawn once
+    first = D.drawn_scores(model, sets[1:2], 3, seed=5)
+    both = D.drawn_scores(model, [sets[0], sets[1], sets[2], sets[0]], 3, seed=5)
+    np.testing.assert_array_equal(first[0], fresh[1])
+    np.testing.assert_array_equal(both[:3], fresh)
+    np.testing.assert_array_equal(both[3], fresh[0])
+    assert calls == [1, 2]
+    # another seed, other draws
+    assert not np.array_equal(D.drawn_scores(model, sets[:1], 3, seed=6), fresh[:1])
+    assert calls == [1, 2, 1]
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
+def test_the_survey_plans_the_same_on_one_thread_or_two(monkeypatch):
+    model = fs.mrf.m1(fs.FieldGrid(60, 60))
+    truth = model.sample(1, seed=2, sweeps=20)[0]
+    pools = []
+
+    class CountedPool(survey.ThreadPoolExecutor):
+        def __init__(self, workers):
+            pools.append(workers)
+            super().__init__(workers)
+
+    monkeypatch.setattr(survey, "ThreadPoolExecutor", CountedPool)
+    threads = numba.get_num_threads()
+    flights = []
+    try:
+        for n in (1, 2):
+            numba.set_num_threads(n)
+            survey._CHOICES.clear()  # the take-off portfolio planned afresh
+            res = run_mission(truth, model, "survey", "paper", 260.0, seed=1)
+            take_off = list(survey._CHOICES.values())[-1]  # (the warm-up's come before it)
+            flights.append((res.path, res.summary["ces"], take_off))
+    finally:
+        numba.set_num_threads(threads)
+    assert set(pools) == {2}  # one thread: no pool; two: the portfolio's plans on two
+    assert flights[0] == flights[1]
+    assert len(flights[0][2].candidates) == 9  # the design alone, and 8 plans
 
 
 def test_thinned_candidates(big):

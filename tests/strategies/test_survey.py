@@ -10,7 +10,13 @@ from fieldscout.costs import energy_cost_model, paper_cost_model
 from fieldscout.mission import read_journal, run_mission
 from fieldscout.mrf.clamped import photo_value_windows
 from fieldscout.quality import influence_extent
-from fieldscout.strategies.coverage import CoverageValues, plan_coverage, route_budget
+from fieldscout.strategies.coverage import (
+    CoverageValues,
+    _committed_that_fit,
+    _stop_distances,
+    plan_coverage,
+    route_budget,
+)
 from fieldscout.strategies.survey import PHOTO_VALUE_TOL, photo_value_window
 
 
@@ -102,6 +108,47 @@ def test_coverage_plans_fit_the_budget_and_the_photo_limit(rows, cols, energy, b
     again = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch, slots=slots,
                           objective=objective, committed=committed)
     assert again == plan
+
+
+def _committed_that_fit_one_route_at_a_time(grid, cm, start, plots, launch, slots, budget):
+    """The rule `plan_coverage` keeps the committed photos by, one route_budget per photo."""
+    keep = []
+    for p in plots:
+        if len(keep) >= slots:
+            break
+        if route_budget(grid, cm, start, [*keep, p], launch) <= budget + 1e-9:
+            keep.append(p)
+    return keep
+
+
+@settings(max_examples=150, deadline=None)
+@given(rows=st.integers(1, 12), cols=st.integers(1, 12), length=st.sampled_from([None, 2.5, 15.0]),
+       cost=st.sampled_from(["paper", "energy", "energy-no-reserve"]), seed=st.integers(0, 10_000),
+       budget_frac=st.floats(0.0, 1.2), on_a_prefix=st.booleans(), slots=st.integers(0, 40))
+def test_the_committed_photos_kept_are_those_their_routes_fit(rows, cols, length, cost, seed, budget_frac,
+                                                               on_a_prefix, slots):
+    grid = fs.FieldGrid(rows, cols, 2.0, plot_length_m=length) if length else fs.FieldGrid(rows, cols, 2.0)
+    cm = paper_cost_model() if cost == "paper" else energy_cost_model()
+    if cost == "energy-no-reserve":
+        cm = cm.with_return_reserve(False)
+    rng = np.random.default_rng(seed)
+    start, launch = (int(x) for x in rng.integers(0, grid.n_plots, 2))
+    plots = [int(p) for p in rng.permutation(grid.n_plots)[: rng.integers(0, grid.n_plots + 1)]]
+    budget = budget_frac * route_budget(grid, cm, start, plots, launch)
+    if on_a_prefix:  # exactly a prefix's budget: the boundary, where sums in another order differ
+        budget = route_budget(grid, cm, start, plots[: int(rng.integers(0, len(plots) + 1))], launch)
+    assert (_committed_that_fit(grid, cm, start, plots, launch, slots, budget)
+            == _committed_that_fit_one_route_at_a_time(grid, cm, start, plots, launch, slots, budget))
+
+
+@settings(max_examples=60, deadline=None)
+@given(rows=st.integers(1, 15), cols=st.integers(1, 15), length=st.sampled_from([None, 1.8, 15.0]),
+       metric=st.sampled_from(["manhattan", "euclidean"]), seed=st.integers(0, 10_000))
+def test_the_route_distances_are_the_grids_to_the_bit(rows, cols, length, metric, seed):
+    grid = fs.FieldGrid(rows, cols, 3.0, plot_length_m=length) if length else fs.FieldGrid(rows, cols, 3.0)
+    stops = np.random.default_rng(seed).integers(0, grid.n_plots, 30)
+    np.testing.assert_array_equal(_stop_distances(grid, stops, metric),
+                                  grid.distance_m(stops[:, None], stops[None, :], metric))
 
 
 def _energy_plan(model, **options):

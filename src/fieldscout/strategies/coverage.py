@@ -43,6 +43,7 @@ as they were:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -318,7 +319,7 @@ def _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid):
     return best, pos
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plots, value, valid, side, xy,
             cand_r, cand_c, reach_r, reach_c, euclid, per_m, per_photo, budget, used, slots_left, sectors,
             weight, lazy=False):
@@ -530,13 +531,7 @@ def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel
     euclid = cost_model.metric == "euclidean"
     has_end = bool(cost_model.return_to_launch)
     fixed = [int(p) for p in committed if int(p) in index]
-    # the committed photos that fit, in their order
-    keep: list[int] = []
-    for p in fixed:
-        if len(keep) >= slots:
-            break
-        if route_budget(grid, cost_model, start, [*keep, p], launch) <= budget + 1e-9:
-            keep.append(p)
+    keep = _committed_that_fit(grid, cost_model, start, fixed, launch, slots, budget)
     cap = slots + 3
     rx, ry = np.zeros(cap), np.zeros(cap)
     rid = np.full(cap, -1, dtype=np.int64)
@@ -574,6 +569,46 @@ def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel
     return RoutePlan(tuple(order), route_budget(grid, cost_model, start, order, launch), float(gain))
 
 
+#: Within this of the budget the incremental route sum defers to :func:`route_budget`'s.
+_NEAR_BUDGET = 1e-6
+
+
+def _committed_that_fit(grid: FieldGrid, cost_model: CostModel, start: int, plots: list[int], launch: int,
+                        slots: int, budget: float) -> list[int]:
+    """The committed photos that fit, in their order: each kept when the route through those
+    kept so far, it and the way home fit ``budget`` (what :func:`route_budget` of that route
+    says). The route is summed leg by leg (a design's ~1,500 photos on a large field: one
+    :func:`route_budget` per photo was quadratic), and :func:`route_budget` decides where the
+    sum is within :data:`_NEAR_BUDGET` of the budget, so the answer is the same."""
+    keep: list[int] = []
+    if not plots or slots <= 0:
+        return keep
+    euclid = cost_model.metric == "euclidean"
+    has_end = bool(cost_model.return_to_launch)
+    xy = grid.centres_m([start, *plots, launch]).tolist()
+    hx, hy = xy[-1]
+    per_m, per_photo = cost_model.budget_per_m, cost_model.budget_per_observation
+    limit = budget + 1e-9
+    path = 0.0
+    lx, ly = xy[0]
+    for i, p in enumerate(plots, start=1):
+        if len(keep) >= slots:
+            break
+        x, y = xy[i]
+        leg = math.hypot(x - lx, y - ly) if euclid else abs(x - lx) + abs(y - ly)
+        home = (math.hypot(hx - x, hy - y) if euclid else abs(hx - x) + abs(hy - y)) if has_end else 0.0
+        use = per_m * (path + leg + home) + per_photo * (len(keep) + 1)
+        if abs(use - limit) <= _NEAR_BUDGET:
+            fits = route_budget(grid, cost_model, start, [*keep, p], launch) <= limit
+        else:
+            fits = use <= limit
+        if fits:
+            keep.append(p)
+            path += leg
+            lx, ly = x, y
+    return keep
+
+
 def edge_mask(grid: FieldGrid, mask: ArrayLike | None = None, *, width: int = 2) -> NDArray[np.bool_]:
     """The field's margins, flat (N,): the plots inside the field with a cell off the grid or
     outside the field (``mask``) within ``width`` rows and columns (on a whole grid: its outer
@@ -596,13 +631,33 @@ def edge_weights(grid: FieldGrid, mask: ArrayLike | None = None, *, width: int =
     return np.where(edge_mask(grid, mask, width=width), float(weight), 1.0)
 
 
+@njit(cache=True, nogil=True)
+def _distance_matrix(r, c, by_offset, out):
+    """``out[i, j]``: ``by_offset[|r_i - r_j|, |c_i - c_j|]``."""
+    n = r.shape[0]
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = by_offset[abs(r[i] - r[j]), abs(c[i] - c[j])]
+
+
+def _stop_distances(grid: FieldGrid, stops: NDArray[np.int64], metric: str) -> NDArray[np.float64]:
+    """``grid.distance_m(stops[:, None], stops[None, :], metric)``, the same floats: a distance
+    depends only on the row and column offsets, so it is looked up in the distances from plot 0
+    (a large field's plan has ~1,500 stops: 25-65 ms in NumPy, a few ms so)."""
+    by_offset = grid.distance_m(0, np.arange(grid.n_plots), metric).reshape(grid.shape)  # type: ignore[arg-type]
+    r, c = np.divmod(grid.check_plots(stops), grid.cols)
+    out = np.empty((stops.size, stops.size))
+    _distance_matrix(r, c, np.ascontiguousarray(by_offset), out)
+    return out
+
+
 def _shorten(grid: FieldGrid, cost_model: CostModel, start: int, plots: list[int], launch: int) -> list[int]:
     """The same photos in a shorter order (2-opt, Or-opt), start fixed (and the way home)."""
     if len(plots) < 3:
         return plots
     has_end = bool(cost_model.return_to_launch)
     stops = np.asarray([start, *plots] + ([launch] if has_end else []), dtype=np.int64)
-    dist = grid.distance_m(stops[:, None], stops[None, :], cost_model.metric)
+    dist = _stop_distances(grid, stops, cost_model.metric)
     path = polish_path(dist, list(range(len(stops))), fixed_end=has_end)
     inner = path[1: len(path) - (1 if has_end else 0)]
     return [int(stops[i]) for i in inner]

@@ -839,6 +839,8 @@ _COVERAGE: OrderedDict[bytes, Any] = OrderedDict()
 _PARTIAL: OrderedDict[bytes, Any] = OrderedDict()
 _PRIORS: OrderedDict[bytes, Posterior] = OrderedDict()
 _UNIFORMS: OrderedDict[tuple, NDArray[np.float64]] = OrderedDict()
+_DRAWN: OrderedDict[tuple, NDArray[np.float64]] = OrderedDict()  # (model, draws, seed, set) -> utilities
+_DRAWN_SIZE = 4096
 
 
 def _prior_coverage(model: PairwiseMRF, mkey: bytes, plots: ArrayLike | None = None) -> Any:
@@ -927,9 +929,24 @@ def drawn_scores(model: PairwiseMRF, plot_sets: Sequence[ArrayLike], draws: int,
     expected CES: the estimate :func:`design_scores` makes on sampled fields, at the cost of the
     sets' photos. Used above :data:`DRAWN_ABOVE_PLOTS` plots."""
     mkey = _model_key(model)
-    u = _uniforms(model.grid.n_plots, int(draws), int(seed))
-    util = drawn_utilities(prior_posterior(model, mkey), [np.asarray(p, dtype=np.int64) for p in plot_sets], u)
-    return util / float(model.mask.sum())
+    sets = [np.ascontiguousarray(p, dtype=np.int64) for p in plot_sets]
+    keys = [(mkey, int(draws), int(seed), hashlib.blake2b(p.tobytes(), digest_size=16).digest()) for p in sets]
+    # a set scored before (the survey's portfolio holds the design its ranking scored) is not
+    # drawn again: each set's draws are independent of the others', so the rows are the same
+    found = {key: _DRAWN[key] for key in keys if key in _DRAWN}
+    todo = list({key: i for i, key in enumerate(keys) if key not in found}.items())
+    if todo:
+        u = _uniforms(model.grid.n_plots, int(draws), int(seed))
+        util = drawn_utilities(prior_posterior(model, mkey), [sets[i] for _, i in todo], u)
+        for (key, _), row in zip(todo, util, strict=True):
+            found[key] = row
+    for key in keys:
+        _DRAWN[key] = found[key]
+        _DRAWN.move_to_end(key)
+    while len(_DRAWN) > _DRAWN_SIZE:
+        _DRAWN.popitem(last=False)
+    rows = [found[key] for key in keys]
+    return np.array(rows).reshape(len(sets), int(draws)) / float(model.mask.sum())
 
 
 def design_cache_info() -> dict[str, int]:
@@ -945,6 +962,7 @@ def clear_design_cache() -> None:
     _PARTIAL.clear()
     _PRIORS.clear()
     _UNIFORMS.clear()
+    _DRAWN.clear()
     _CATALOGUES.clear()
     _ORDERS_CACHE.clear()
     _STATS.update(hits=0, misses=0)

@@ -42,9 +42,11 @@ from __future__ import annotations
 import hashlib
 import logging
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -342,6 +344,7 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             designs.append((share, None, ()))
     values: CoverageValues | None = None
     options: list[tuple[float, str | None, str | None, tuple[int, ...], tuple[int, ...], float]] = []
+    jobs: list[tuple[float, str | None, tuple[int, ...], str, float]] = []
     for share, design_name, committed in designs:
         if share >= 1.0:
             options.append((1.0, design_name, None, committed, committed, 1.0))
@@ -351,15 +354,27 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
                 np.zeros(0, dtype=np.int64)])
             cands = thinned_candidates(view.posterior, cm, budget, start, launch, keep=keep) if large else None
             values = _photo_values(view.posterior, cands, view.camera)
+        jobs.extend((share, design_name, committed, objective, float(weight))
+                    for objective in objectives for weight in weights_tried)
+
+    def plan(job: tuple) -> RoutePlan:
+        assert values is not None
+        return plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch, slots=slots,
+                             objective=job[3], committed=job[2], weights=_weights(grid, model, job[4]))
+
+    # the plans are independent and their kernels release the GIL: on a large field, where each
+    # takes ~0.1 s, they share the cores numba may use (one in a campaign's workers)
+    threads = min(numba.get_num_threads(), len(jobs)) if large else 1
+    if threads > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            plans = list(pool.map(plan, jobs))
+    else:
+        plans = [plan(job) for job in jobs]
+    for (share, design_name, committed, objective, weight), route in zip(jobs, plans, strict=True):
+        # the committed photos are flown in the plan's order; keep those the plan kept
         in_design = set(committed)
-        for objective in objectives:
-            for weight in weights_tried:
-                plan: RoutePlan = plan_coverage(values, grid, cm, budget=budget, start=start, launch=launch,
-                                                slots=slots, objective=objective,  # type: ignore[arg-type]
-                                                committed=committed, weights=_weights(grid, model, weight))
-                # the committed photos are flown in the plan's order; keep those the plan kept
-                kept = tuple(p for p in plan.plots if p in in_design)
-                options.append((share, design_name, objective, kept, plan.plots, float(weight)))
+        kept = tuple(p for p in route.plots if p in in_design)
+        options.append((share, design_name, objective, kept, route.plots, weight))
     for o in options:
         assert route_budget(grid, cm, start, o[4], launch) <= budget + 1e-6
     shares_of = [o[0] for o in options]

@@ -14,7 +14,7 @@ __all__ = ["double_bridge", "local_search", "or_opt_pass", "two_opt_pass"]
 _EPS = 1e-9
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def two_opt_pass(dist, path, fixed_end):
     """One sweep of 2-opt (reverse ``path[i..j]``), first improvement; returns whether any
     reversal shortened the path. The last node moves only if not ``fixed_end``."""
@@ -44,7 +44,7 @@ def two_opt_pass(dist, path, fixed_end):
     return improved
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def or_opt_pass(dist, path, fixed_end):
     """One sweep of Or-opt: move each segment of 1-3 nodes to its best place between two
     other nodes (or after the open end), either way round; returns whether any move helped."""
@@ -96,7 +96,7 @@ def or_opt_pass(dist, path, fixed_end):
     return improved
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def local_search(dist, path, fixed_end):
     """2-opt and Or-opt sweeps until neither shortens ``path`` (changed in place and returned)."""
     improved = True
