@@ -319,6 +319,11 @@ def _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid):
     return best, pos
 
 
+#: Metres by which a lower bound on an insertion cost must exceed the cheapest one found for
+#: the bound to rule the insertion out (far above the rounding of sums of distances).
+_BOUND_SLACK_M = 1e-6
+
+
 @njit(cache=True, nogil=True)
 def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plots, value, valid, side, xy,
             cand_r, cand_c, reach_r, reach_c, euclid, per_m, per_photo, budget, used, slots_left, sectors,
@@ -384,6 +389,16 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
         total += gain[bi]
         _take(bi, plots, value, valid, side, best)
         n_gaps = length - 1 if has_end else length
+        # the two new route edges both end at the new photo N: an edge (A, N) costs t at least
+        # 2 d(t, N) - 2 d(A, N) (triangle inequality), an open end d(t, N); far from N neither
+        # can beat t's cheapest insertion, which one distance tells (a large field's plan
+        # checks thousands of candidates per photo)
+        nx = route_x[bpos + 1]
+        ny = route_y[bpos + 1]
+        d_a = _dist(route_x[bpos], route_y[bpos], nx, ny, euclid)
+        two_ended = bpos + 2 < length
+        d_b = _dist(nx, ny, route_x[bpos + 2], route_y[bpos + 2], euclid) if two_ended else 0.0
+        after_n = bpos + 1 < n_gaps
         for t in range(n):
             if chosen[t]:
                 continue
@@ -399,6 +414,12 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
                     stale[t] = True  # (lazy) ins[t] is now a lower bound
                 elif pos[t] > bpos:
                     pos[t] += 1
+            near = _dist(x, y, nx, ny, euclid)
+            lower = 2.0 * (near - d_a)
+            if after_n:
+                lower = min(lower, 2.0 * (near - d_b) if two_ended else near)
+            if lower > ins[t] + _BOUND_SLACK_M:
+                continue
             for p in (bpos, bpos + 1):
                 if p < n_gaps:
                     e = _edge_cost(route_x, route_y, length, p, x, y, euclid)
