@@ -17,6 +17,7 @@ from fieldscout.mrf import (
     parametric,
     predictive_log_evidence,
 )
+from fieldscout.mrf.fitting import COUPLING_STEPS, REFINE
 
 
 def brute_force_log_evidence(model, observed=None, likelihoods=None):
@@ -185,6 +186,30 @@ def test_fit_learns_unequal_classes_and_stays_uniform_otherwise(small_case):
     assert np.isclose(res.coupling_weights.sum(), 1.0) and res.coupling_grid.shape == (36, 2)
 
 
+def test_the_couplings_are_the_peak_of_their_posterior_not_its_mean():
+    # a coupled field from few photos: the likelihood falls steeply above its peak and slowly
+    # below, so the posterior mean of log beta sits below the peak and the mode nearer the truth
+    grid = fs.FieldGrid(17, 25)
+    truth = MRFParameters.default(4, 2.0).build(grid)
+    start = MRFParameters.default(4).build(grid)
+    modes, means = [], []
+    for x in truth.sample(6, seed=2026):
+        obs = photos(x, 60, seed=3)
+        mode, mean = (fit_parameters(start, obs, coupling_estimate=e) for e in ("mode", "mean"))
+        # the same posterior, two readings of it
+        np.testing.assert_array_equal(mode.coupling_weights, mean.coupling_weights)
+        assert mode.log_evidence == mean.log_evidence
+        # the mode is a point of the refined grid (log-spaced, REFINE per grid step)
+        step = np.log(COUPLING_STEPS[1] / COUPLING_STEPS[0]) / REFINE
+        on_grid = np.log(mode.coupling_grid[0, 0]) + step * np.arange((len(COUPLING_STEPS) - 1) * REFINE + 1)
+        for beta in (mode.parameters.beta_t, mode.parameters.beta_o):
+            assert np.abs(np.log(beta) - on_grid).min() < 1e-9
+        modes.append(np.log([mode.parameters.beta_t, mode.parameters.beta_o]))
+        means.append(np.log([mean.parameters.beta_t, mean.parameters.beta_o]))
+    assert np.median(modes) > np.median(means)
+    assert abs(np.exp(np.median(modes)) / 2.0 - 1) <= 0.25
+
+
 def test_fit_is_deterministic_including_warm_starts(small_case):
     grid, _, obs = small_case
     start = MRFParameters.default(3).build(grid)
@@ -282,6 +307,7 @@ def test_the_mask_is_respected():
      ({"likelihoods": {2: [0.5, -0.1, 0.6]}}, "non-negative"),
      ({"observations": {4: 1}}, "outside the field"),
      ({"method": "grid"}, "method"),
+     ({"coupling_estimate": "median"}, "coupling_estimate"),
      ({"max_steps": 0}, "max_steps"),
      ({"warm_start": "last"}, "warm_start"),
      ({"warm_start": MRFParameters.default(4)}, "4 classes")],

@@ -7,7 +7,7 @@ or Potts ``[xi == xj]``.
 
 * :func:`fit` (core: :func:`fit_parameters`) estimates the parameters from **partial**
   observations, exact or soft, under a weak prior (:class:`ParameterPrior`).
-  ``method="predictive"`` (default): couplings by their posterior mean on a fixed grid, from the
+  ``method="predictive"`` (default): couplings by their posterior mode on a fixed grid, from the
   prequential likelihood of the photos under loopy BP; class potentials by the Bethe evidence,
   kept only as far as the photos show unequal classes (a Bayes factor against uniform
   classes). ``method="bethe"``: maximum a posteriori Bethe evidence, ``log Z_Bethe(clamped) -
@@ -861,6 +861,7 @@ def fit_parameters(
     bp_tol: float = 1e-6,
     bp_max_iters: int = 500,
     fd_step: float = 1e-2,
+    coupling_estimate: Literal["mode", "mean"] = "mode",
 ) -> FitResult:
     """Fit the parametric family to partial observations (photos).
 
@@ -873,8 +874,9 @@ def fit_parameters(
        (:data:`COUPLING_STEPS` times the prior's beta), the prequential BP log-likelihood
        ``sum_t log P_BP(photo_t | photos before t)`` of the photos with uniform classes, and
        with the classes of stage 1 (plus their Bethe evidence difference and the Occam
-       factor); the posterior over grid and hypothesis gives the couplings (posterior mean of
-       ``log beta``) and the probability ``w`` that the classes are not uniform;
+       factor); the posterior over grid and hypothesis gives the couplings (its mode on a grid
+       :data:`REFINE` times finer, or the posterior mean of ``log beta``) and the probability
+       ``w`` that the classes are not uniform;
     3. the class potentials refitted at those couplings as in 1 and multiplied by ``w``.
 
     BP marginals are accurate where Bethe free-energy differences are not: the Bethe
@@ -915,6 +917,11 @@ def fit_parameters(
         Loopy BP tolerance and sweep cap of the global runs.
     fd_step : float
         Step of the forward differences of the Hessian.
+    coupling_estimate : {"mode", "mean"}
+        ``"predictive"``: the couplings' point estimate, the mode of their posterior (on the
+        refined grid) or its mean in ``log beta``. The likelihood falls steeply above its peak
+        and slowly below, so the mean sits below the peak (M1 at 60 photos: 1.2-1.5 for a true
+        2; the mode 1.8); learning missions mapped better with the mode (``docs/learning.md``).
 
     Returns
     -------
@@ -938,6 +945,8 @@ def fit_parameters(
         raise InputError(f"method must be 'predictive' or 'bethe', got {method!r}")
     max_steps = _check_count("max_steps", max_steps)
     bp_max_iters = _check_count("bp_max_iters", bp_max_iters)
+    if coupling_estimate not in ("mode", "mean"):
+        raise InputError(f"coupling_estimate must be 'mode' or 'mean', got {coupling_estimate!r}")
     step_tol, bp_tol, fd_step = (_check_positive(n, v) for n, v in
                                  (("step_tol", step_tol), ("bp_tol", bp_tol), ("fd_step", fd_step)))
     grid, k = model.grid, model.n_classes
@@ -1023,9 +1032,13 @@ def fit_parameters(
         fine_weights /= total
         value = top + math.log(total) - float(np.logaddexp.reduce(log_prior))
         learn = float(fine_weights[:, 1].sum())
-        # 3. the couplings: posterior mean of log beta; the class potentials refitted there
+        # 3. the couplings: the posterior mode (or mean) of log beta; the class potentials refitted there
         # and shrunk by the posterior odds that the classes differ from uniform
-        log_b = fine_weights.sum(axis=1) @ np.log(fine_betas)
+        on_couplings = fine_weights.sum(axis=1)
+        if coupling_estimate == "mode":
+            log_b = np.log(fine_betas[int(np.argmax(on_couplings))])
+        else:
+            log_b = on_couplings @ np.log(fine_betas)
         weights = _coarse_weights(fine_weights.sum(axis=1).reshape(fine.size, fine.size), n_axis)
         u_fit = _kept(kept, "fit_unary", (k,))  # the previous call's refit: a closer start
         z = np.concatenate([z[:k - 1] if u_fit is None else u_fit[1:], log_b])
