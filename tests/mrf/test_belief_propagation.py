@@ -107,6 +107,67 @@ def test_local_update_is_close_to_global(paper_grid, m1_fields):
     assert np.abs(local.marginals - full.marginals).max() < 5e-3
 
 
+def _local_update_rebuilding_the_field(prev, observed, likelihoods, plot, half):
+    """A local update as the definition reads: every plot's evidence from scratch, BP in the
+    window, every plot's belief from the messages."""
+    from fieldscout.mrf import belief_propagation as bp
+
+    model, grid = prev.model, prev.grid
+    phi = bp._evidence(model, observed, likelihoods).reshape(*grid.shape, model.n_classes)
+    msgs = np.array(prev.messages, copy=True)
+    r0, r1, c0, c1 = grid.window(plot, half)
+    win, n, res, ok, damping = bp._converge(np.ascontiguousarray(phi[r0:r1, c0:c1]),
+                                            np.ascontiguousarray(msgs[:, r0:r1, c0:c1]), model, prev.options)
+    msgs[:, r0:r1, c0:c1] = win
+    return bp._finish(model, observed, likelihoods, prev.options, phi, msgs, n, res, ok, damping)
+
+
+@pytest.mark.parametrize("case", range(8))
+def test_a_local_update_touches_only_its_window_and_changes_no_bit(case):
+    rng = np.random.default_rng(case)
+    grid = fs.FieldGrid(*(int(v) for v in rng.integers(4, 16, 2)))
+    model = (fs.mrf.m1 if case % 2 else fs.mrf.m2)(grid)
+    if case % 4 == 0:  # a field boundary and unequal classes
+        mask = rng.random(grid.n_plots) > 0.2
+        model = from_potentials(grid, model.log_along, model.log_across, mask=mask,
+                                log_unary=np.tile(np.log([0.6, 0.2, 0.12, 0.08]), (grid.n_plots, 1)))
+    truth = model.sample(1, seed=case)[0].ravel()
+    post = model.posterior()
+    inside = np.flatnonzero(model.mask)
+    for plot in rng.choice(inside, min(20, inside.size), replace=False).tolist():
+        half = int(rng.integers(1, 5))
+        observed, likelihoods = dict(post.observed), dict(post.likelihoods)
+        if rng.random() < 0.5:
+            observed[plot] = int(truth[plot])
+            new = post.observe({plot: int(truth[plot])}, local_half=half)
+        else:  # a noisy camera's photo, twice on some plots (the likelihoods multiply)
+            seen = rng.random(4) + 0.05
+            likelihoods[plot] = likelihoods[plot] * seen if plot in likelihoods else seen
+            new = post.observe(likelihoods={plot: seen}, local_half=half)
+        ref = _local_update_rebuilding_the_field(post, observed, likelihoods, plot, half)
+        for name in ("marginals", "messages", "evidence"):
+            np.testing.assert_array_equal(getattr(new, name), getattr(ref, name))
+        assert new.iterations == ref.iterations
+        post = new
+
+
+def test_a_local_update_refuses_what_a_full_one_refuses():
+    grid = fs.FieldGrid(5, 6)
+    log_unary = np.zeros((grid.n_plots, 4))
+    log_unary[7, 3] = -np.inf  # class 3 cannot occur at plot 7
+    mask = np.ones(grid.n_plots, dtype=bool)
+    mask[0] = False
+    m1 = fs.mrf.m1(grid)
+    post = from_potentials(grid, m1.log_along, m1.log_across, log_unary=log_unary, mask=mask).posterior()
+    for kwargs, needle in (({"observed": {7: 3}}, "zero prior probability"),
+                           ({"observed": {0: 1}}, "outside the field"),
+                           ({"likelihoods": {8: [0.5, 0.5]}}, "must be 4 non-negative numbers"),
+                           ({"likelihoods": {8: [0.0, 0.0, 0.0, 0.0]}}, "must be 4 non-negative numbers")):
+        for half in (None, 2):
+            with pytest.raises(fs.errors.InputError, match=needle):
+                post.observe(**kwargs, local_half=half)
+
+
 def test_nonconvergence_is_reported_not_silent():
     grid = fs.FieldGrid(6, 6)
     rng = np.random.default_rng(0)

@@ -126,6 +126,30 @@ def _evidence(model: PairwiseMRF, observed: Mapping[int, int],
     return phi
 
 
+def _evidence_rows(model: PairwiseMRF, plots: NDArray[np.int64], observed: Mapping[int, int],
+                   likelihoods: Mapping[int, ArrayLike]) -> NDArray[np.float64]:
+    """The rows of :func:`_evidence` at ``plots`` (the same floats and the same errors)."""
+    k = model.n_classes
+    u = model.log_unary[plots]
+    rows = np.exp(u - u.max(axis=1, keepdims=True))
+    rows[~model.mask[plots]] = 0.0
+    for i, plot in enumerate(plots.tolist()):
+        if not model.mask[plot]:
+            raise InputError(f"plot {plot} lies outside the field and cannot be observed")
+        if plot in likelihoods:
+            v = np.asarray(likelihoods[plot], dtype=np.float64)
+            if v.shape != (k,) or np.any(~np.isfinite(v)) or np.any(v < 0) or v.sum() <= 0:
+                raise InputError(f"likelihood at plot {plot} must be {k} non-negative numbers, got {v!r}")
+            rows[i] *= v / v.max()
+        if plot in observed:
+            c = observed[plot]
+            if not rows[i, c] > 0:
+                raise InputError(f"observation of class {c} at plot {plot} has zero prior probability")
+            rows[i] = 0.0
+            rows[i, c] = 1.0
+    return rows
+
+
 @dataclass(frozen=True, eq=False)
 class Posterior:
     """Beliefs of a :class:`PairwiseMRF` given observations, from loopy BP.
@@ -334,18 +358,32 @@ def _run(model, obs, soft, opts, start) -> Posterior:
 def _run_local(prev: Posterior, obs, soft, opts, changed, half) -> Posterior:
     model = prev.model
     grid = model.grid
-    phi = _evidence(model, obs, soft).reshape(*grid.shape, model.n_classes)
+    k = model.n_classes
+    # only the changed plots' evidence and the windows' messages move: the rest of the field's
+    # evidence and beliefs are the previous posterior's (on 333 x 333 rebuilding them all was
+    # two thirds of a photo's update); the changed rows are built as _evidence builds them
+    plots = np.asarray(changed, dtype=np.int64)
+    flat_phi = np.array(prev.evidence, copy=True).reshape(grid.n_plots, k)
+    flat_phi[plots] = _evidence_rows(model, plots, obs, soft)
+    phi = flat_phi.reshape(*grid.shape, k)
     msgs = np.array(prev.messages, copy=True)
     total, res, converged, damping = 0, np.zeros(0), True, opts.damping
-    for plot in changed:
-        r0, r1, c0, c1 = grid.window(plot, half)
+    windows = [grid.window(plot, half) for plot in changed]
+    for r0, r1, c0, c1 in windows:
         win = np.ascontiguousarray(msgs[:, r0:r1, c0:c1])
         wphi = np.ascontiguousarray(phi[r0:r1, c0:c1])
         win, n, res, ok, damping = _converge(wphi, win, model, opts)
         msgs[:, r0:r1, c0:c1] = win
         total += n
         converged &= ok
-    return _finish(model, obs, soft, opts, phi, msgs, total, res, converged, damping)
+    marg = np.array(prev.marginals, copy=True)
+    block = marg.reshape(*grid.shape, k)
+    inside = model.mask.reshape(grid.shape)
+    for r0, r1, c0, c1 in windows:  # a plot's belief reads its own evidence and incoming messages
+        block[r0:r1, c0:c1] = beliefs(phi[r0:r1, c0:c1], msgs[:, r0:r1, c0:c1], inside[r0:r1, c0:c1])
+    for a in (marg, msgs, phi):
+        a.setflags(write=False)
+    return Posterior(model, dict(obs), dict(soft), marg, msgs, phi, total, res, converged, damping, opts)
 
 
 def pair_beliefs(
