@@ -250,6 +250,13 @@ class FieldGrid:
         dy, dx = dr * self.plot_size_m, dc * self.plot_length_m
         return dx + dy if metric == "manhattan" else np.hypot(dx, dy)
 
+    def offset_distances_m(self, metric: Metric = "manhattan") -> NDArray:
+        """``table[dr, dc]``: the distance between two plots ``dr`` rows and ``dc`` columns apart,
+        shape ``(rows, cols)``. A distance depends only on the offsets, so this holds every value
+        :meth:`distance_m` returns, bit for bit (its distances from plot 0): look-ups in it
+        replace many calls."""
+        return self.distance_m(0, np.arange(self.n_plots), metric).reshape(self.shape)
+
     def distance_matrix_m(self, plots: ArrayLike, metric: Metric = "manhattan") -> NDArray:
         """Pairwise distances in metres among ``plots``, shape ``(n, n)``."""
         p = self.check_plots(np.atleast_1d(plots))

@@ -11,7 +11,7 @@ import logging
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -104,50 +104,57 @@ def normalise_observations(
 
 def _evidence(model: PairwiseMRF, observed: Mapping[int, int],
               likelihoods: Mapping[int, ArrayLike]) -> NDArray[np.float64]:
-    k = model.n_classes
+    """Each plot's unary potential times its evidence, shape (N, K): one-hot where observed."""
     phi = model.unary.copy()
-    outside = [p for p in (*observed, *likelihoods) if not model.mask[p]]
-    if outside:
-        raise InputError(f"plot {outside[0]} lies outside the field and cannot be observed")
-    for plot, lik in likelihoods.items():
-        v = np.asarray(lik, dtype=np.float64)
-        if v.shape != (k,) or np.any(~np.isfinite(v)) or np.any(v < 0) or v.sum() <= 0:
-            raise InputError(f"likelihood at plot {plot} must be {k} non-negative numbers, got {v!r}")
-        phi[plot] *= v / v.max()
-    if observed:
-        plots = np.fromiter(observed.keys(), dtype=np.int64)
-        classes = np.fromiter(observed.values(), dtype=np.int64)
-        allowed = phi[plots, classes] > 0
-        if not np.all(allowed):
-            p = int(plots[~allowed][0])
-            raise InputError(f"observation of class {observed[p]} at plot {p} has zero prior probability")
-        phi[plots] = 0.0
-        phi[plots, classes] = 1.0
+    plots = np.fromiter(dict.fromkeys([*observed, *likelihoods]), dtype=np.int64)
+    if plots.size:
+        phi[plots] = _with_evidence(model, phi[plots], plots, observed, likelihoods)
     return phi
 
 
 def _evidence_rows(model: PairwiseMRF, plots: NDArray[np.int64], observed: Mapping[int, int],
                    likelihoods: Mapping[int, ArrayLike]) -> NDArray[np.float64]:
-    """The rows of :func:`_evidence` at ``plots`` (the same floats and the same errors)."""
-    k = model.n_classes
+    """The rows of :func:`_evidence` at ``plots`` (the same floats and the same errors), without
+    the whole field's (a local update changes a few plots of a large field)."""
     u = model.log_unary[plots]
-    rows = np.exp(u - u.max(axis=1, keepdims=True))
+    rows = np.exp(u - u.max(axis=1, keepdims=True))  # model.unary's rows
     rows[~model.mask[plots]] = 0.0
-    for i, plot in enumerate(plots.tolist()):
-        if not model.mask[plot]:
-            raise InputError(f"plot {plot} lies outside the field and cannot be observed")
-        if plot in likelihoods:
-            v = np.asarray(likelihoods[plot], dtype=np.float64)
-            if v.shape != (k,) or np.any(~np.isfinite(v)) or np.any(v < 0) or v.sum() <= 0:
-                raise InputError(f"likelihood at plot {plot} must be {k} non-negative numbers, got {v!r}")
-            rows[i] *= v / v.max()
-        if plot in observed:
-            c = observed[plot]
-            if not rows[i, c] > 0:
-                raise InputError(f"observation of class {c} at plot {plot} has zero prior probability")
-            rows[i] = 0.0
-            rows[i, c] = 1.0
+    return _with_evidence(model, rows, plots, observed, likelihoods)
+
+
+def _with_evidence(model: PairwiseMRF, rows: NDArray[np.float64], plots: NDArray[np.int64],
+                   observed: Mapping[int, int], likelihoods: Mapping[int, ArrayLike]) -> NDArray[np.float64]:
+    """``rows`` (the unary potentials of ``plots``) times the evidence at those plots, checked."""
+    k = model.n_classes
+    outside = plots[~model.mask[plots]]
+    if outside.size:
+        raise InputError(f"plot {int(outside[0])} lies outside the field and cannot be observed")
+    at = {int(p): i for i, p in enumerate(plots.tolist())}
+    for plot, lik in _entries_at(likelihoods, at):
+        v = np.asarray(lik, dtype=np.float64)
+        if v.shape != (k,) or np.any(~np.isfinite(v)) or np.any(v < 0) or v.sum() <= 0:
+            raise InputError(f"likelihood at plot {plot} must be {k} non-negative numbers, got {v!r}")
+        rows[at[plot]] *= v / v.max()
+    seen = _entries_at(observed, at)
+    if seen:
+        idx = np.array([at[p] for p, _ in seen], dtype=np.int64)
+        classes = np.array([c for _, c in seen], dtype=np.int64)
+        allowed = rows[idx, classes] > 0
+        if not np.all(allowed):
+            p, c = seen[int(np.flatnonzero(~allowed)[0])]
+            raise InputError(f"observation of class {c} at plot {p} has zero prior probability")
+        rows[idx] = 0.0
+        rows[idx, classes] = 1.0
     return rows
+
+
+def _entries_at(mapping: Mapping[int, Any], at: Mapping[int, int]) -> list[tuple[int, Any]]:
+    """The entries of ``mapping`` at the plots of ``at``, in the mapping's order, found from the
+    smaller side (a local update looks up one new photo among a mission's thousands; its entries
+    come last in the mapping, in the order ``at`` lists them)."""
+    if len(mapping) <= len(at):
+        return [(p, v) for p, v in mapping.items() if p in at]
+    return [(p, mapping[p]) for p in at if p in mapping]
 
 
 @dataclass(frozen=True, eq=False)

@@ -1039,7 +1039,7 @@ def fit_parameters(
             log_b = np.log(fine_betas[int(np.argmax(on_couplings))])
         else:
             log_b = on_couplings @ np.log(fine_betas)
-        weights = _coarse_weights(fine_weights.sum(axis=1).reshape(fine.size, fine.size), n_axis)
+        weights = _coarse_weights(on_couplings.reshape(fine.size, fine.size), n_axis)
         u_fit = _kept(kept, "fit_unary", (k,))  # the previous call's refit: a closer start
         z = np.concatenate([z[:k - 1] if u_fit is None else u_fit[1:], log_b])
         if learn > LEARN_REFIT:  # below, the shrunk potentials hardly depend on the refit

@@ -662,13 +662,12 @@ def _distance_matrix(r, c, by_offset, out):
 
 
 def _stop_distances(grid: FieldGrid, stops: NDArray[np.int64], metric: str) -> NDArray[np.float64]:
-    """``grid.distance_m(stops[:, None], stops[None, :], metric)``, the same floats: a distance
-    depends only on the row and column offsets, so it is looked up in the distances from plot 0
-    (a large field's plan has ~1,500 stops: 25-65 ms in NumPy, a few ms so)."""
-    by_offset = grid.distance_m(0, np.arange(grid.n_plots), metric).reshape(grid.shape)  # type: ignore[arg-type]
+    """``grid.distance_matrix_m(stops, metric)``, the same floats, looked up by offset
+    (:meth:`FieldGrid.offset_distances_m`) in a compiled loop: a large field's plan has ~1,500
+    stops, 25-65 ms in NumPy (a NumPy gather from the table is no faster), 6-10 ms so."""
     r, c = np.divmod(grid.check_plots(stops), grid.cols)
     out = np.empty((stops.size, stops.size))
-    _distance_matrix(r, c, np.ascontiguousarray(by_offset), out)
+    _distance_matrix(r, c, np.ascontiguousarray(grid.offset_distances_m(metric)), out)  # type: ignore[arg-type]
     return out
 
 

@@ -400,14 +400,14 @@ def flight_order(design: Design, grid: FieldGrid, start: int, order: Order = "se
 class _Legs:
     """``grid.distance_m(a, b, metric)`` for arrays of plots, without its input checks.
 
-    The distance between two plots depends only on their row and column offsets, so one call
-    ``grid.distance_m(0, every plot, metric)`` tabulates every value the grid would return,
-    bit for bit; fitting the catalogue then costs table look-ups (the checks were most of it).
+    The distance between two plots depends only on their row and column offsets
+    (:meth:`FieldGrid.offset_distances_m`, every value the grid would return, bit for bit);
+    fitting the catalogue then costs table look-ups (the checks were most of it).
     """
 
     def __init__(self, grid: FieldGrid, metric: str):
         self.cols = grid.cols
-        self.table = grid.distance_m(0, np.arange(grid.n_plots), metric).reshape(grid.shape)  # type: ignore[arg-type]
+        self.table = grid.offset_distances_m(metric)  # type: ignore[arg-type]
         self._rows: dict[int, NDArray[np.float64]] = {}
 
     def __call__(self, a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
