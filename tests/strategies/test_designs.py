@@ -95,6 +95,23 @@ def test_flight_order_is_serpentine_from_the_start_side():
     assert back[-8:] == [3, 8, 13, 18, 16, 11, 6, 1]
 
 
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(1, 30), st.integers(1, 30), st.sampled_from([1.0, 3.0]), st.integers(0, 2), st.integers(0, 10**6),
+       st.sampled_from(["manhattan", "euclidean"]))
+def test_catalogue_orders_are_each_designs_flight_order(rows, cols, size, holes, seed, metric):
+    # the compiled pass over the whole catalogue gives flight_order's plots, design by design
+    grid = fs.FieldGrid(rows, cols, size)
+    rng = np.random.default_rng(seed)
+    mask = rng.random(grid.n_plots) >= 0.3 * holes
+    mask[int(rng.integers(grid.n_plots))] = True
+    start = int(rng.choice(np.flatnonzero(mask)))
+    D.clear_design_cache()
+    designs, flat, starts = D._catalogue_orders(grid, mask, start, metric)
+    assert starts.size == len(designs) * len(D.ORDERS) + 1
+    for i, (d, o) in enumerate((d, o) for d in designs for o in D.ORDERS):
+        np.testing.assert_array_equal(flat[starts[i]:starts[i + 1]], D.flight_order(d, grid, start, o, metric))
+
 # --------------------------------------------------------------------------- fit_to_budget
 @st.composite
 def missions(draw):

@@ -67,8 +67,8 @@ def test_drawn_scores_draw_a_set_once(monkeypatch):
     D.clear_design_cache()
     calls = []
     real = D.drawn_utilities
-    monkeypatch.setattr(D, "drawn_utilities", lambda post, plot_sets, u: calls.append(len(plot_sets)) or real(
-        post, plot_sets, u))
+    monkeypatch.setattr(D, "drawn_utilities", lambda post, plot_sets, u, **kw: calls.append(len(plot_sets)) or real(
+        post, plot_sets, u, **kw))
     # one set first, then all three (and a repeat): the same rows as in one call, each set drawn once
     first = D.drawn_scores(model, sets[1:2], 3, seed=5)
     both = D.drawn_scores(model, [sets[0], sets[1], sets[2], sets[0]], 3, seed=5)

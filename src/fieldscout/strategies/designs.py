@@ -146,6 +146,12 @@ DRAWN_ABOVE_PLOTS = LARGE_FIELD_PLOTS
 #: the standard error of a design's expected CES over 4 draws is 2e-5 to 4e-5, and the best
 #: 5 designs of the screen lie within 1e-4 of each other (60 / 180 kJ, 1500 m).
 MIN_DRAWS = 2
+#: BP tolerance of the drawn scores (each clamp's local re-run). Against 1e-3 on 333 x 333
+#: the scores move by 2-4e-4, nearly alike for every design (the spread of four 1,450-photo
+#: designs' means by < 6e-5), at 55-75 % of the time; 32 rankings (M1 / M2, paper 1500 /
+#: 4500 m, energy 60 / 180 kJ, corner and centre launch, shares 1 and 0.7) chose the same
+#: design as at 1e-3.
+DRAWN_TOL = 3e-3
 MIN_FINALISTS = 4
 #: Along-line steps of the full catalogue (every plot .. every 6th plot of a line).
 MAX_STEP = 6
@@ -937,7 +943,7 @@ def drawn_scores(model: PairwiseMRF, plot_sets: Sequence[ArrayLike], draws: int,
     todo = list({key: i for i, key in enumerate(keys) if key not in found}.items())
     if todo:
         u = _uniforms(model.grid.n_plots, int(draws), int(seed))
-        util = drawn_utilities(prior_posterior(model, mkey), [sets[i] for _, i in todo], u)
+        util = drawn_utilities(prior_posterior(model, mkey), [sets[i] for _, i in todo], u, tol=DRAWN_TOL)
         for (key, _), row in zip(todo, util, strict=True):
             found[key] = row
     for key in keys:
@@ -1197,15 +1203,79 @@ def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metr
     key = (grid.rows, grid.cols, grid.plot_size_m, grid.plot_length_m, mask.tobytes(), start, metric)
     if key not in _ORDERS_CACHE:
         designs = candidate_designs(grid, mask)
-        seqs = [flight_order(d, grid, start, o, metric) for d in designs for o in ORDERS]
-        starts = np.zeros(len(seqs) + 1, dtype=np.int64)
-        starts[1:] = np.cumsum([q.size for q in seqs])
-        flat = np.concatenate(seqs).astype(np.int64) if seqs else np.zeros(0, dtype=np.int64)
+        # every design's flight_order in one compiled pass (the same plots: a large field's
+        # ~1,350 orders cost 0.2 s of numpy calls one by one)
+        sizes = np.array([d.n_photos for d in designs], dtype=np.int64)
+        plots = np.concatenate([d.plots for d in designs]) if designs else np.zeros(0, dtype=np.int64)
+        line_starts = [d.line_starts for d in designs]
+        n_lines = np.array([ls.size - 1 for ls in line_starts], dtype=np.int64)
+        lines = np.concatenate(line_starts) if designs else np.zeros(0, dtype=np.int64)
+        rows_first = np.array([d.orientation == "rows" for d in designs], dtype=np.bool_)
+        starts = np.zeros(len(designs) * len(ORDERS) + 1, dtype=np.int64)
+        starts[1:] = np.cumsum(np.repeat(sizes, len(ORDERS)))
+        flat = np.empty(int(starts[-1]), dtype=np.int64)
+        _all_flight_orders(plots, np.concatenate(([0], np.cumsum(sizes))), lines,
+                           np.concatenate(([0], np.cumsum(n_lines + 1))), rows_first, grid.cols, int(start),
+                           grid.offset_distances_m(metric), starts, flat)
         _ORDERS_CACHE[key] = (designs, flat, starts)
         if len(_ORDERS_CACHE) > 16:
             _ORDERS_CACHE.popitem(last=False)
     _ORDERS_CACHE.move_to_end(key)
     return _ORDERS_CACHE[key]
+
+
+@njit(cache=True)
+def _all_flight_orders(plots, plot_starts, lines, line_offsets, rows_first, cols, start, table, out_starts, out):
+    """:func:`flight_order` of design ``i`` (its plots ``plots[plot_starts[i]:]``, its line starts
+    ``lines[line_offsets[i]:line_offsets[i + 1]]``) in both orders, serpentine then out-and-back,
+    written at ``out[out_starts[2 i]:]`` and ``out[out_starts[2 i + 1]:]``."""
+    r0 = start // cols
+    c0 = start - r0 * cols
+    for i in range(plot_starts.size - 1):
+        base = plot_starts[i]
+        ls = lines[line_offsets[i]:line_offsets[i + 1]]
+        n_lines = ls.size - 1
+        if n_lines < 1:
+            continue
+        pos = r0 if rows_first[i] else c0
+        first_p = plots[base + ls[0]]
+        last_p = plots[base + ls[n_lines - 1]]
+        first_pos = first_p // cols if rows_first[i] else first_p % cols
+        last_pos = last_p // cols if rows_first[i] else last_p % cols
+        flip = abs(pos - last_pos) < abs(pos - first_pos)
+        idx = np.arange(n_lines)
+        if flip:
+            idx = idx[::-1].copy()
+        for o in range(2):
+            order = idx.copy()
+            if o == 1:  # out-and-back: every other line going away, the rest on the way back
+                m = 0
+                for j in range(0, n_lines, 2):
+                    order[m] = idx[j]
+                    m += 1
+                back = (n_lines - 1) if (n_lines - 1) % 2 == 1 else n_lines - 2
+                for j in range(back, 0, -2):
+                    order[m] = idx[j]
+                    m += 1
+            head = order[0]
+            a = plots[base + ls[head]]
+            b = plots[base + ls[head + 1] - 1]
+            da = table[abs(a // cols - r0), abs(a % cols - c0)]
+            db = table[abs(b // cols - r0), abs(b % cols - c0)]
+            first_forward = da <= db
+            w = out_starts[2 * i + o]
+            for j in range(n_lines):
+                ln = order[j]
+                lo = ls[ln]
+                hi = ls[ln + 1]
+                if (j % 2 == 0) == first_forward:
+                    for q in range(lo, hi):
+                        out[w] = plots[base + q]
+                        w += 1
+                else:
+                    for q in range(hi - 1, lo - 1, -1):
+                        out[w] = plots[base + q]
+                        w += 1
 
 
 def _se(scores: NDArray[np.float64]) -> float:
