@@ -325,6 +325,27 @@ _BOUND_SLACK_M = 1e-6
 
 
 @njit(cache=True, nogil=True)
+def _best_ratio(chosen, gain, ins, per_m, per_photo, left, slots_left):
+    """The candidate of best gain per share of resources that still fits (-1: none), the first
+    on ties."""
+    best_ratio = -1.0
+    bi = -1
+    if slots_left <= 0:
+        return bi
+    for t in range(gain.shape[0]):
+        if chosen[t] or gain[t] <= 1e-12:
+            continue
+        cost = per_m * ins[t] + per_photo
+        if cost > left + 1e-9:
+            continue
+        ratio = gain[t] / (cost / max(left, 1e-9) + 1.0 / slots_left)
+        if ratio > best_ratio:
+            best_ratio = ratio
+            bi = t
+    return bi
+
+
+@njit(cache=True, nogil=True)
 def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plots, value, valid, side, xy,
             cand_r, cand_c, reach_r, reach_c, euclid, per_m, per_photo, budget, used, slots_left, sectors,
             weight, lazy=False):
@@ -353,25 +374,18 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
             gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch, weight)
             ins[t], pos[t] = _cheapest_insertion(route_x, route_y, length, has_end, xy[t, 0], xy[t, 1], euclid)
     stale = np.zeros(n, dtype=np.bool_)
+    # the choice of the next photo is made in the same pass that updates the candidates (each
+    # candidate's ratio needs only its own gain and insertion, final once it is updated), so a
+    # photo costs one pass over the candidates instead of two; a full scan only at the start
+    # and after a lazy rescan
+    bi = _best_ratio(chosen, gain, ins, per_m, per_photo, budget - used, slots_left)
     while slots_left > 0:
-        best_ratio = -1.0
-        bi = -1
-        left = budget - used
-        for t in range(n):
-            if chosen[t] or gain[t] <= 1e-12:
-                continue
-            cost = per_m * ins[t] + per_photo
-            if cost > left + 1e-9:
-                continue
-            ratio = gain[t] / (cost / max(left, 1e-9) + 1.0 / slots_left)
-            if ratio > best_ratio:
-                best_ratio = ratio
-                bi = t
         if bi < 0:
             break
         if stale[bi]:  # its ratio was a bound: rescan, and choose again
             ins[bi], pos[bi] = _cheapest_insertion(route_x, route_y, length, has_end, xy[bi, 0], xy[bi, 1], euclid)
             stale[bi] = False
+            bi = _best_ratio(chosen, gain, ins, per_m, per_photo, budget - used, slots_left)
             continue
         bpos = pos[bi]
         bcost = per_m * ins[bi] + per_photo
@@ -399,34 +413,52 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
         two_ended = bpos + 2 < length
         d_b = _dist(nx, ny, route_x[bpos + 2], route_y[bpos + 2], euclid) if two_ended else 0.0
         after_n = bpos + 1 < n_gaps
+        left = budget - used
+        share = 1.0 / slots_left if slots_left > 0 else 0.0  # unused at 0: the loop ends
+        new_r = cand_r[bi]
+        new_c = cand_c[bi]
+        best_ratio = -1.0
+        bi = -1
         for t in range(n):
             if chosen[t]:
                 continue
-            if abs(cand_r[t] - cand_r[bi]) <= reach_r and abs(cand_c[t] - cand_c[bi]) <= reach_c:
+            if abs(cand_r[t] - new_r) <= reach_r and abs(cand_c[t] - new_c) <= reach_c:
                 gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch, weight)
             x = xy[t, 0]
             y = xy[t, 1]
+            rescanned = False
             if not stale[t]:
                 if pos[t] == bpos:  # its edge was split: look again everywhere
                     if not lazy:
                         ins[t], pos[t] = _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid)
-                        continue
-                    stale[t] = True  # (lazy) ins[t] is now a lower bound
+                        rescanned = True
+                    else:
+                        stale[t] = True  # (lazy) ins[t] is now a lower bound
                 elif pos[t] > bpos:
                     pos[t] += 1
-            near = _dist(x, y, nx, ny, euclid)
-            lower = 2.0 * (near - d_a)
-            if after_n:
-                lower = min(lower, 2.0 * (near - d_b) if two_ended else near)
-            if lower > ins[t] + _BOUND_SLACK_M:
+            if not rescanned:
+                near = _dist(x, y, nx, ny, euclid)
+                lower = 2.0 * (near - d_a)
+                if after_n:
+                    lower = min(lower, 2.0 * (near - d_b) if two_ended else near)
+                if lower <= ins[t] + _BOUND_SLACK_M:
+                    for p in (bpos, bpos + 1):
+                        if p < n_gaps:
+                            e = _edge_cost(route_x, route_y, length, p, x, y, euclid)
+                            if e < ins[t]:
+                                ins[t] = e
+                                pos[t] = p
+                                stale[t] = False
+            # the next choice (as _best_ratio, candidate by candidate)
+            if slots_left <= 0 or gain[t] <= 1e-12:
                 continue
-            for p in (bpos, bpos + 1):
-                if p < n_gaps:
-                    e = _edge_cost(route_x, route_y, length, p, x, y, euclid)
-                    if e < ins[t]:
-                        ins[t] = e
-                        pos[t] = p
-                        stale[t] = False
+            cost = per_m * ins[t] + per_photo
+            if cost > left + 1e-9:
+                continue
+            ratio = gain[t] / (cost / max(left, 1e-9) + share)
+            if ratio > best_ratio:
+                best_ratio = ratio
+                bi = t
     return length, used, slots_left, total
 
 
