@@ -112,6 +112,60 @@ def test_catalogue_orders_are_each_designs_flight_order(rows, cols, size, holes,
     for i, (d, o) in enumerate((d, o) for d in designs for o in D.ORDERS):
         np.testing.assert_array_equal(flat[starts[i]:starts[i + 1]], D.flight_order(d, grid, start, o, metric))
 
+
+def _fly_by_the_rule(seq, grid, cm, budget, start, launch, max_obs, fill):
+    """The mission's rule, plot after plot, without the compiled flight's shortcuts."""
+    table = grid.offset_distances_m(cm.metric)
+
+    def d(a, b):
+        return table[abs(a // grid.cols - b // grid.cols), abs(a % grid.cols - b % grid.cols)]
+
+    per_m, per_photo = cm.budget_per_m, cm.budget_per_observation
+    taken, order, pos, dist = set(), [], start, 0.0
+    while len(order) < max_obs:
+        added = 0
+        for p in seq:
+            if len(order) >= max_obs:
+                break
+            if p in taken:
+                continue
+            remaining = budget - (per_m * dist + per_photo * len(order))
+            need = per_m * d(pos, p) + per_photo
+            if cm.return_to_launch:
+                need = need + per_m * d(p, launch)
+            if need <= remaining + 1e-9:
+                taken.add(p)
+                order.append(p)
+                dist, pos = dist + d(pos, p), p
+                added += 1
+        if not fill or added == 0:
+            break
+    return order, dist
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(1, 40), st.integers(1, 40), st.integers(0, 10**6), st.booleans(),
+       st.sampled_from(["paper", "paper-home", "energy"]))
+def test_the_compiled_flight_is_the_missions_rule(rows, cols, seed, fill, cost):
+    # its shortcuts (unreachable plots, the floor, runs of plots too far to fit) change nothing
+    grid = fs.FieldGrid(rows, cols, 3.0)
+    cm = {"paper": paper_cost_model(), "paper-home": paper_cost_model(return_to_launch=True),
+          "energy": energy_cost_model()}[cost]
+    rng = np.random.default_rng(seed)
+    seqs = [rng.permutation(grid.n_plots)[: int(rng.integers(0, grid.n_plots + 1))] for _ in range(3)]
+    seqs.append(np.sort(rng.choice(grid.n_plots, min(grid.n_plots, 70), replace=False)))  # runs that cluster
+    flat = np.concatenate(seqs).astype(np.int64)
+    starts = np.concatenate(([0], np.cumsum([q.size for q in seqs]))).astype(np.int64)
+    start, launch = int(rng.integers(grid.n_plots)), int(rng.integers(grid.n_plots))
+    scale = (rows + cols) * 3.0 * (1 if cm.name == "paper" else 40)
+    budget = float(rng.uniform(0, 4) * scale)
+    max_obs = int(rng.integers(0, grid.n_plots + 1))
+    flights = D._fly_many(flat, starts, grid, cm, budget, start, launch, max_obs, fill=fill)
+    for q, f in zip(seqs, flights, strict=True):
+        order, dist = _fly_by_the_rule(q.tolist(), grid, cm, budget, start, launch, max_obs, fill)
+        assert f.plots.tolist() == order
+        assert f.metres == dist
+
 # --------------------------------------------------------------------------- fit_to_budget
 @st.composite
 def missions(draw):

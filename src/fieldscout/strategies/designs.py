@@ -456,8 +456,9 @@ def _fly(seq: NDArray[np.int64], grid: FieldGrid, cm: CostModel, budget: float, 
 
 def _fly_many(flat: NDArray[np.int64], starts: NDArray[np.int64], grid: FieldGrid, cm: CostModel, budget: float,
               start: int, launch: int, max_observations: int, *, fill: bool, legs_m: _Legs | None = None,
-              ) -> list[_Flight]:
-    """:func:`_fly` for each sequence ``flat[starts[i]:starts[i + 1]]`` (in parallel)."""
+              chunks: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None) -> list[_Flight]:
+    """:func:`_fly` for each sequence ``flat[starts[i]:starts[i + 1]]`` (in parallel);
+    ``chunks``: :func:`_chunk_boxes` of the sequences, when kept."""
     dist_m = _Legs(grid, cm.metric) if legs_m is None else legs_m
     per_m, per_photo = float(cm.budget_per_m), float(cm.budget_per_observation)
     n_seq = starts.size - 1
@@ -474,10 +475,12 @@ def _fly_many(flat: NDArray[np.int64], starts: NDArray[np.int64], grid: FieldGri
     n = np.zeros(n_seq, dtype=np.int64)
     pos = np.zeros(n_seq, dtype=np.int64)
     dist = np.zeros(n_seq)
-    _fly_batch(np.ascontiguousarray(flat, dtype=np.int64), np.ascontiguousarray(starts, dtype=np.int64),
-               np.ascontiguousarray(dist_m.table), dist_m.cols, dist_m.to_all(start), dist_m.to_all(launch), per_m,
-               per_photo, bool(cm.return_to_launch), float(budget), int(start), int(max_observations), bool(fill),
-               min_leg, offsets, order, n, pos, dist)
+    flat = np.ascontiguousarray(flat, dtype=np.int64)
+    starts = np.ascontiguousarray(starts, dtype=np.int64)
+    chunk_starts, boxes = _chunk_boxes(flat, starts, grid.cols) if chunks is None else chunks
+    _fly_batch(flat, starts, chunk_starts, boxes, np.ascontiguousarray(dist_m.table), dist_m.cols,
+               dist_m.to_all(start), dist_m.to_all(launch), int(launch), per_m, per_photo, bool(cm.return_to_launch),
+               float(budget), int(start), int(max_observations), bool(fill), min_leg, offsets, order, n, pos, dist)
     out = []
     for i in range(n_seq):
         k, d = int(n[i]), float(dist[i])
@@ -486,33 +489,72 @@ def _fly_many(flat: NDArray[np.int64], starts: NDArray[np.int64], grid: FieldGri
     return out
 
 
+#: Plots per run of a sequence that :func:`_fly_batch` may pass over at once.
+_CHUNK = 32
+
+
 @njit(cache=True, parallel=True)
-def _fly_batch(flat, starts, table, cols, from_start, to_launch, per_m, per_photo, has_home, budget, start, max_obs,
-               fill, min_leg, offsets, order, n_out, pos_out, dist_out):
+def _chunk_boxes(flat, starts, cols):
+    """Per sequence ``flat[starts[i]:starts[i + 1]]``, per run of :data:`_CHUNK` plots: the rows'
+    and columns' bounds (r_lo, r_hi, c_lo, c_hi) of the run, at ``boxes[chunk_starts[i] + q]``."""
+    n_seq = starts.shape[0] - 1
+    chunk_starts = np.zeros(n_seq + 1, dtype=np.int64)
+    for i in range(n_seq):
+        chunk_starts[i + 1] = chunk_starts[i] + (starts[i + 1] - starts[i] + _CHUNK - 1) // _CHUNK
+    boxes = np.empty((chunk_starts[n_seq], 4), dtype=np.int64)
+    for i in prange(n_seq):
+        for q in range(chunk_starts[i + 1] - chunk_starts[i]):
+            lo = starts[i] + q * _CHUNK
+            hi = min(starts[i + 1], lo + _CHUNK)
+            r_lo, r_hi, c_lo, c_hi = 1 << 62, -1, 1 << 62, -1
+            for m in range(lo, hi):
+                r = flat[m] // cols
+                c = flat[m] - r * cols
+                r_lo, r_hi = min(r_lo, r), max(r_hi, r)
+                c_lo, c_hi = min(c_lo, c), max(c_hi, c)
+            boxes[chunk_starts[i] + q, 0] = r_lo
+            boxes[chunk_starts[i] + q, 1] = r_hi
+            boxes[chunk_starts[i] + q, 2] = c_lo
+            boxes[chunk_starts[i] + q, 3] = c_hi
+    return chunk_starts, boxes
+
+
+@njit(cache=True)
+def _box_offset(box, r, c):
+    """Row and column offsets from (r, c) to the nearest cell of ``box`` (0 inside it)."""
+    return max(0, max(box[0] - r, r - box[1])), max(0, max(box[2] - c, c - box[3]))
+
+
+@njit(cache=True, parallel=True)
+def _fly_batch(flat, starts, chunk_starts, boxes, table, cols, from_start, to_launch, launch, per_m, per_photo,
+               has_home, budget, start, max_obs, fill, min_leg, offsets, order, n_out, pos_out, dist_out):
     """The passes of :func:`_fly` for every sequence; sequence i's plots flown go to
     ``order[offsets[i]:]``, their number, the last plot and the metres to the ``*_out`` arrays.
 
     A plot that even a flight straight from the start (and home) cannot afford is never flown
-    (the triangle inequality) and is left out at once; and no plot is affordable once the budget
-    left is below a photo, the shortest leg between two plots and the shortest way home of the
-    plots left, or below a photo and the way home from where the UAV is: the passes stop there.
-    All give the same flight, sooner."""
+    (the triangle inequality); no plot is affordable once the budget left is below a photo, the
+    shortest leg between two plots and the shortest way home of the plots left, or below a
+    photo and the way home from where the UAV is: the passes stop there; and a run of
+    :data:`_CHUNK` plots (``boxes``) that is farther from the UAV, with its way home, than the
+    budget left is passed over at once (a leg is at least the distance to the run's box: the
+    distance table grows with each offset, and so does every sum of products of it). All give
+    the same flight, sooner."""
     slack = 1e-6 + 1e-12 * abs(budget)
+    lr = launch // cols
+    lc = launch - lr * cols
     for i in prange(starts.shape[0] - 1):
         seq = flat[starts[i]:starts[i + 1]]
-        keep = np.empty(seq.shape[0], dtype=np.int64)
-        m = 0
+        m = seq.shape[0]
+        box = boxes[chunk_starts[i]:chunk_starts[i + 1]]
+        n_chunks = box.shape[0]
+        # the shortest way home of each run, at least (the table's, from the launch to its box)
+        home_lo = np.zeros(n_chunks)
         least_home = np.inf
-        for t in range(seq.shape[0]):
-            p = seq[t]
-            direct = per_m * from_start[p] + per_photo
-            if has_home:
-                direct = direct + per_m * to_launch[p]
-            if direct <= budget + slack:
-                keep[m] = p
-                m += 1
-                if to_launch[p] < least_home:
-                    least_home = to_launch[p]
+        if has_home:
+            for q in range(n_chunks):
+                dr, dc = _box_offset(box[q], lr, lc)
+                home_lo[q] = table[dr, dc]
+                least_home = min(least_home, home_lo[q])
         floor = per_photo + per_m * min_leg + (per_m * least_home if has_home and m > 0 else 0.0)
         taken = np.zeros(m, dtype=np.bool_)
         base = offsets[i]
@@ -521,7 +563,9 @@ def _fly_batch(flat, starts, table, cols, from_start, to_launch, per_m, per_phot
         n = 0
         while n < max_obs:
             added = 0
-            for t in range(m):
+            t = -1
+            while t + 1 < m:
+                t += 1
                 if n >= max_obs:
                     break
                 remaining = budget - (per_m * dist + per_photo * n)
@@ -529,9 +573,23 @@ def _fly_batch(flat, starts, table, cols, from_start, to_launch, per_m, per_phot
                     break  # the UAV is over a photographed plot: nothing else fits any more
                 if has_home and remaining + 1e-9 < (per_photo + per_m * to_launch[pos]) * (1.0 - 1e-12):
                     break  # a leg and the way home from there are no shorter than the way home from here
+                if t % _CHUNK == 0:
+                    q = t // _CHUNK
+                    dr, dc = _box_offset(box[q], pos // cols, pos % cols)
+                    least = per_m * table[dr, dc] + per_photo
+                    if has_home:
+                        least = least + per_m * home_lo[q]
+                    if least > remaining + 1e-9:
+                        t += _CHUNK - 1  # nothing of this run fits: nothing changes over it
+                        continue
                 if taken[t]:
                     continue
-                p = keep[t]
+                p = seq[t]
+                direct = per_m * from_start[p] + per_photo
+                if has_home:
+                    direct = direct + per_m * to_launch[p]
+                if direct > budget + slack:
+                    continue  # out of reach of any flight
                 leg = table[abs(pos // cols - p // cols), abs(pos % cols - p % cols)]
                 need = per_m * leg + per_photo
                 if has_home:
@@ -1149,7 +1207,8 @@ def best_design(
         return _remember(key, chosen)
 
     designs, flat, seq_starts = _catalogue_orders(grid, model.mask, start, cost_model.metric)
-    flights = _fly_many(flat, seq_starts, grid, cost_model, budget, start, launch, max_observations, fill=True)
+    flights = _fly_many(flat, seq_starts, grid, cost_model, budget, start, launch, max_observations, fill=True,
+                        chunks=_catalogue_chunks(grid, model.mask, start, cost_model.metric))
     cands = [(designs[i // len(ORDERS)], ORDERS[i % len(ORDERS)], f) for i, f in enumerate(flights)]
     pruned = _prune(cands, n)
     log.info("%d designs x %d orders fitted to %.6g %s; %d left after pruning", len(designs), len(ORDERS),
@@ -1192,7 +1251,7 @@ def best_design(
     return _remember(key, chosen)
 
 
-_ORDERS_CACHE: OrderedDict[tuple, tuple[list[Design], NDArray[np.int64], NDArray[np.int64]]] = OrderedDict()
+_ORDERS_CACHE: OrderedDict[tuple, tuple[list[Design], NDArray[np.int64], NDArray[np.int64], Any]] = OrderedDict()
 
 
 def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metric: Metric,
@@ -1217,11 +1276,19 @@ def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metr
         _all_flight_orders(plots, np.concatenate(([0], np.cumsum(sizes))), lines,
                            np.concatenate(([0], np.cumsum(n_lines + 1))), rows_first, grid.cols, int(start),
                            grid.offset_distances_m(metric), starts, flat)
-        _ORDERS_CACHE[key] = (designs, flat, starts)
+        _ORDERS_CACHE[key] = (designs, flat, starts, _chunk_boxes(flat, starts, grid.cols))
         if len(_ORDERS_CACHE) > 16:
             _ORDERS_CACHE.popitem(last=False)
     _ORDERS_CACHE.move_to_end(key)
-    return _ORDERS_CACHE[key]
+    return _ORDERS_CACHE[key][:3]
+
+
+def _catalogue_chunks(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metric: Metric,
+                      ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`_chunk_boxes` of :func:`_catalogue_orders`' sequences (kept with them)."""
+    _catalogue_orders(grid, mask, start, metric)
+    key = (grid.rows, grid.cols, grid.plot_size_m, grid.plot_length_m, mask.tobytes(), start, metric)
+    return _ORDERS_CACHE[key][3]
 
 
 @njit(cache=True)
