@@ -109,6 +109,34 @@ def test_the_survey_plans_the_same_on_one_thread_or_two(monkeypatch):
     assert len(flights[0][2].candidates) == 9  # the design alone, and 8 plans
 
 
+
+@pytest.mark.parametrize(("cost_model", "budget"), [("energy", 8000.0), ("paper", 500.0)])
+def test_the_portfolio_draws_again_only_what_can_beat_the_design(monkeypatch, cost_model, budget):
+    # 64 x 64: two draws per option; options that lose to the design on the first are not drawn
+    # again, and the choice is the one of drawing every option twice (here a coverage plan)
+    model = fs.mrf.m1(fs.FieldGrid(64, 64))
+    truth = model.sample(1, seed=2, sweeps=20)[0]
+    assert D.ranking_draws(model.grid.n_plots, 16) == 2
+    choices, drawn = [], []
+    real_scores = survey.drawn_scores
+    monkeypatch.setattr(survey, "drawn_scores", lambda m, sets, draws: drawn.append((len(sets), draws)) or real_scores(
+        m, sets, draws))
+    for screened in (True, False):
+        if not screened:
+            monkeypatch.setattr(survey, "_drawn_portfolio", lambda m, sets, shares, draws, margin: real_scores(
+                m, sets, draws))
+        survey._CHOICES.clear()
+        D.clear_design_cache()
+        run_mission(truth, model, "survey", cost_model, budget, seed=1)
+        choices.append(list(survey._CHOICES.values())[-1])
+    a, b = choices
+    assert (a.share, a.design, a.objective, a.plots, a.expected_ces) == (b.share, b.design, b.objective, b.plots,
+                                                                         b.expected_ces)
+    assert a.objective is not None  # a plan that beat the design on both draws
+    # the screened portfolio drew the design's row from its ranking, the 8 plans once, then again
+    # those that beat the design on that draw (the unscreened run drew through its own path)
+    assert drawn[0] == (1, 2) and drawn[1] == (8, 1) and all(d == 2 for _, d in drawn[2:])
+
 def test_thinned_candidates(big):
     small = fs.mrf.m1(fs.FieldGrid(17, 25))
     assert thinned_candidates(small.posterior(), energy_cost_model(), 60_000.0, 0, 0) is None

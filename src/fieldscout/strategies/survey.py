@@ -389,7 +389,8 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             eligible = [e and (s >= 1.0 or both[i, 1].mean() >= design_edge - 1e-9)
                         for i, (e, s) in enumerate(zip(eligible, shares_of, strict=True))]
     else:  # a large field: the options' photos drawn from the prior (designs.drawn_scores)
-        per_field = drawn_scores(model, [o[4] for o in options], ranking_draws(grid.n_plots, samples))
+        per_field = _drawn_portfolio(model, [o[4] for o in options], shares_of, ranking_draws(grid.n_plots, samples),
+                                     beat_design_by)
         eligible = _clear_of_design(per_field, shares_of, beat_design_by)
     means = per_field.mean(axis=1)
     scored = [(float(m), *o) for m, o in zip(means.tolist(), options, strict=True)]
@@ -406,6 +407,32 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     if len(_CHOICES) > _CHOICE_CACHE_SIZE:
         _CHOICES.popitem(last=False)
     return choice, values
+
+
+def _drawn_portfolio(model: Any, sets: list[tuple[int, ...]], shares: list[float], draws: int,
+                     margin: float) -> np.ndarray:
+    """The options' drawn scores (:func:`designs.drawn_scores`), shape (options, draws).
+
+    With two draws and ``margin >= 1`` an option is clear of the design only if it beats it on
+    both draws (a mean above one standard error of two differences means both are positive),
+    so an option that does not beat it on the first draw is not drawn again: its row repeats its
+    first draw. The same choice as drawing every option twice, for half the draws of the options
+    that lose at once (on a large field, most: the design's photos alone take ~1 s to draw)."""
+    if draws != 2 or margin < 1.0 or 1.0 not in shares:
+        return drawn_scores(model, sets, draws)
+    design = shares.index(1.0)
+    design_row = drawn_scores(model, [sets[design]], 2)[0]  # kept from the design's ranking
+    others = [i for i in range(len(sets)) if i != design]
+    first = np.empty(len(sets))
+    first[design] = design_row[0]
+    # one draw uses the first row of two draws' uniforms: the same values as the first column
+    first[others] = drawn_scores(model, [sets[i] for i in others], 1)[:, 0]
+    ahead = [i for i in others if first[i] > first[design]]
+    out = np.repeat(first[:, None], 2, axis=1)
+    out[design] = design_row
+    if ahead:
+        out[ahead] = drawn_scores(model, [sets[i] for i in ahead], 2)
+    return out
 
 
 def _clear_of_design(per_field: np.ndarray, shares: list[float], margin: float) -> list[bool]:
