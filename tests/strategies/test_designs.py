@@ -107,7 +107,7 @@ def test_catalogue_orders_are_each_designs_flight_order(rows, cols, size, holes,
     mask[int(rng.integers(grid.n_plots))] = True
     start = int(rng.choice(np.flatnonzero(mask)))
     D.clear_design_cache()
-    designs, flat, starts = D._catalogue_orders(grid, mask, start, metric)
+    designs, flat, starts, _ = D._catalogue_orders(grid, mask, start, metric)
     assert starts.size == len(designs) * len(D.ORDERS) + 1
     for i, (d, o) in enumerate((d, o) for d in designs for o in D.ORDERS):
         np.testing.assert_array_equal(flat[starts[i]:starts[i + 1]], D.flight_order(d, grid, start, o, metric))

@@ -325,23 +325,31 @@ _BOUND_SLACK_M = 1e-6
 
 
 @njit(cache=True, nogil=True)
+def _ratio(gain, ins, per_m, per_photo, left, share):
+    """A candidate's gain per share of resources (its cost over the budget left plus ``share``,
+    one photo's share of the slots left); -1 when it gains nothing or no longer fits."""
+    if gain <= 1e-12:
+        return -1.0
+    cost = per_m * ins + per_photo
+    if cost > left + 1e-9:
+        return -1.0
+    return gain / (cost / max(left, 1e-9) + share)
+
+
+@njit(cache=True, nogil=True)
 def _best_ratio(chosen, gain, ins, per_m, per_photo, left, slots_left):
-    """The candidate of best gain per share of resources that still fits (-1: none), the first
-    on ties."""
+    """The candidate of best :func:`_ratio` (-1: none), the first on ties."""
     best_ratio = -1.0
     bi = -1
     if slots_left <= 0:
         return bi
+    share = 1.0 / slots_left
     for t in range(gain.shape[0]):
-        if chosen[t] or gain[t] <= 1e-12:
-            continue
-        cost = per_m * ins[t] + per_photo
-        if cost > left + 1e-9:
-            continue
-        ratio = gain[t] / (cost / max(left, 1e-9) + 1.0 / slots_left)
-        if ratio > best_ratio:
-            best_ratio = ratio
-            bi = t
+        if not chosen[t]:
+            ratio = _ratio(gain[t], ins[t], per_m, per_photo, left, share)
+            if ratio > best_ratio:
+                best_ratio = ratio
+                bi = t
     return bi
 
 
@@ -450,15 +458,11 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
                                 pos[t] = p
                                 stale[t] = False
             # the next choice (as _best_ratio, candidate by candidate)
-            if slots_left <= 0 or gain[t] <= 1e-12:
-                continue
-            cost = per_m * ins[t] + per_photo
-            if cost > left + 1e-9:
-                continue
-            ratio = gain[t] / (cost / max(left, 1e-9) + share)
-            if ratio > best_ratio:
-                best_ratio = ratio
-                bi = t
+            if slots_left > 0:
+                ratio = _ratio(gain[t], ins[t], per_m, per_photo, left, share)
+                if ratio > best_ratio:
+                    best_ratio = ratio
+                    bi = t
     return length, used, slots_left, total
 
 

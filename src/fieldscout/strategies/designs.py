@@ -1206,9 +1206,9 @@ def best_design(
                               _se(expected), float(realised.mean()), n_fields, rule, 1, 1)
         return _remember(key, chosen)
 
-    designs, flat, seq_starts = _catalogue_orders(grid, model.mask, start, cost_model.metric)
+    designs, flat, seq_starts, chunks = _catalogue_orders(grid, model.mask, start, cost_model.metric)
     flights = _fly_many(flat, seq_starts, grid, cost_model, budget, start, launch, max_observations, fill=True,
-                        chunks=_catalogue_chunks(grid, model.mask, start, cost_model.metric))
+                        chunks=chunks)
     cands = [(designs[i // len(ORDERS)], ORDERS[i % len(ORDERS)], f) for i, f in enumerate(flights)]
     pruned = _prune(cands, n)
     log.info("%d designs x %d orders fitted to %.6g %s; %d left after pruning", len(designs), len(ORDERS),
@@ -1251,14 +1251,14 @@ def best_design(
     return _remember(key, chosen)
 
 
-_ORDERS_CACHE: OrderedDict[tuple, tuple[list[Design], NDArray[np.int64], NDArray[np.int64], Any]] = OrderedDict()
+_Catalogue = tuple[list[Design], NDArray[np.int64], NDArray[np.int64], tuple[NDArray[np.int64], NDArray[np.int64]]]
+_ORDERS_CACHE: OrderedDict[tuple, _Catalogue] = OrderedDict()
 
 
-def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metric: Metric,
-                      ) -> tuple[list[Design], NDArray[np.int64], NDArray[np.int64]]:
+def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metric: Metric) -> _Catalogue:
     """The catalogue and each design's flight orders (``ORDERS`` per design, design-major: order
-    i is ``flat[starts[i]:starts[i + 1]]``), cached: they depend on the start plot but not on the
-    budget."""
+    i is ``flat[starts[i]:starts[i + 1]]``) with their :func:`_chunk_boxes`, cached: they depend
+    on the start plot but not on the budget."""
     key = (grid.rows, grid.cols, grid.plot_size_m, grid.plot_length_m, mask.tobytes(), start, metric)
     if key not in _ORDERS_CACHE:
         designs = candidate_designs(grid, mask)
@@ -1280,15 +1280,7 @@ def _catalogue_orders(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metr
         if len(_ORDERS_CACHE) > 16:
             _ORDERS_CACHE.popitem(last=False)
     _ORDERS_CACHE.move_to_end(key)
-    return _ORDERS_CACHE[key][:3]
-
-
-def _catalogue_chunks(grid: FieldGrid, mask: NDArray[np.bool_], start: int, metric: Metric,
-                      ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """:func:`_chunk_boxes` of :func:`_catalogue_orders`' sequences (kept with them)."""
-    _catalogue_orders(grid, mask, start, metric)
-    key = (grid.rows, grid.cols, grid.plot_size_m, grid.plot_length_m, mask.tobytes(), start, metric)
-    return _ORDERS_CACHE[key][3]
+    return _ORDERS_CACHE[key]
 
 
 @njit(cache=True)
