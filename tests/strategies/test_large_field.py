@@ -42,6 +42,69 @@ def test_shared_windows_match_their_own_runs():
     np.testing.assert_allclose(exact.expected, own.expected, atol=1e-9)
 
 
+def _coverage_values_restated(post, half, cand, **options):
+    """``CoverageValues.from_posterior`` as NumPy array operations on the windows of every
+    candidate (the compiled row builder and the shared runs must give the same arrays)."""
+    grid, inside = post.grid, post.model.mask
+    pv = photo_value_windows(post, cand, half, bp_margin=0, **options)
+    dr, dc = pv.offsets()
+    r, c = np.divmod(cand, grid.cols)
+    rr, cc = r[:, None, None] + dr[None], c[:, None, None] + dc[None]
+    on = (rr >= 0) & (rr < grid.rows) & (cc >= 0) & (cc < grid.cols)
+    plots = np.where(on, rr * grid.cols + cc, 0).reshape(cand.size, dr.size)
+    valid = on.reshape(cand.size, dr.size) & inside[plots]
+    value = np.where(valid, np.nan_to_num(pv.expected.reshape(cand.size, dr.size)), 0.0)
+    return plots, valid, value
+
+
+@pytest.mark.parametrize("shape, with_mask", [((75, 70), False), ((60, 64), True)])
+def test_coverage_values_are_their_windows(shape, with_mask):
+    grid = fs.FieldGrid(*shape)
+    mask = None
+    if with_mask:
+        rr, cc = np.mgrid[: grid.rows, : grid.cols]
+        mask = (((rr - 30) / 28.0) ** 2 + ((cc - 32) / 30.0) ** 2 <= 1).ravel()
+    model = fs.mrf.m2(grid, mask=mask) if mask is not None else fs.mrf.m2(grid)
+    truth = model.sample(1, seed=2)[0].ravel()
+    inside = np.flatnonzero(model.mask)
+    post = model.posterior({int(p): int(truth[p]) for p in inside[::97]})
+    cand = np.flatnonzero(model.mask & ~post.observed_mask)[::2]
+    conf = np.full((4, 4), 0.05)
+    np.fill_diagonal(conf, 0.85)
+    assert grid.n_plots > LARGE_FIELD_PLOTS  # windows are shared: some candidates read another's run
+    for camera in (None, conf.T):
+        values = CoverageValues.from_posterior(post, (3, 6), cand, outcome_likelihoods=camera, tol=1e-3)
+        plots, valid, value = _coverage_values_restated(post, (3, 6), cand, outcome_likelihoods=camera, tol=1e-3,
+                                                        reuse_tol=survey.REUSE_TOL)
+        np.testing.assert_array_equal(values.candidates, cand)
+        np.testing.assert_array_equal(values.plots, plots)
+        np.testing.assert_array_equal(values.valid, valid)
+        np.testing.assert_array_equal(values.value, value)
+        assert values.side.shape == plots.shape
+
+
+def test_objective_values_do_not_depend_on_the_threads():
+    from fieldscout.strategies import coverage as C
+
+    model = fs.mrf.m1(fs.FieldGrid(60, 60))
+    values = CoverageValues.from_posterior(model.posterior(), (3, 3))
+    rng = np.random.default_rng(3)
+    sets = [rng.choice(3600, int(rng.integers(1, 400)), replace=False) for _ in range(150)]
+    row = np.full(3600, -1)
+    row[values.candidates] = np.arange(values.candidates.size)
+    starts = np.concatenate([[0], np.cumsum([len(p) for p in sets])]).astype(np.int64)
+    flat = row[np.concatenate(sets)].astype(np.int64)
+    for sectors in (False, True):
+        one = C._set_values(starts, flat, values.plots, values.value, values.valid, values.side, values.now, sectors, 1)
+        for blocks in (2, 3, 7):
+            many = C._set_values(starts, flat, values.plots, values.value, values.valid, values.side, values.now,
+                                 sectors, blocks)
+            np.testing.assert_array_equal(many, one)
+        # each set's value is its own: a set scored alone scores the same
+        alone = C.objective_values(values, sets[40:41], "sectors" if sectors else "coverage")
+        assert alone[0] == one[40]
+
+
 def test_drawn_utilities_average_the_predictive():
     model = fs.mrf.m1(fs.FieldGrid(12, 14))
     prior = model.posterior()

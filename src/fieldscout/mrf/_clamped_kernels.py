@@ -100,77 +100,79 @@ def _window_bounds(r, c, rows, cols, half_r, half_c):
     return max(r - half_r, 0), min(r + half_r + 1, rows), max(c - half_c, 0), min(c + half_c + 1, cols)
 
 
+_MULT = np.uint64(0x517CC1B727220A95)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mix(h, v):
+    return (((h << np.uint64(5)) | (h >> np.uint64(59))) ^ v) * _MULT
+
+
 @njit(cache=True, parallel=True)
-def window_signatures(phi, msgs, cand_r, cand_c, half_r, half_c, quantum, out):
+def plot_signatures(phi, msgs, r0, r1, c0, c1, quantum, out):
+    """``out[r, c]`` for the plots of rows ``r0:r1`` and columns ``c0:c1``: a 64-bit hash of
+    what BP reads at the plot, its evidence divided by its largest value (BP does not see a
+    plot's scale) and its four incoming messages, each rounded to a multiple of ``quantum``."""
+    k = phi.shape[2]
+    inv_q = 1.0 / quantum
+    for rr in prange(r0, r1):
+        for cc in range(c0, c1):
+            h = np.uint64(0)
+            m = 0.0
+            for x in range(k):
+                if phi[rr, cc, x] > m:
+                    m = phi[rr, cc, x]
+            scale = inv_q / m if m > 0.0 else 0.0
+            for x in range(k):
+                h = _mix(h, np.uint64(np.int64(np.floor(phi[rr, cc, x] * scale + 0.5))))
+            for d in range(4):
+                for x in range(k):
+                    h = _mix(h, np.uint64(np.int64(np.floor(msgs[d, rr, cc, x] * inv_q + 0.5))))
+            out[rr, cc] = h
+
+
+@njit(cache=True, parallel=True)
+def window_signatures(plot_sig, cand_r, cand_c, half_r, half_c, out):
     """A 64-bit signature of what the clamped-window inference of each candidate reads.
 
     The inference for candidate t reads the evidence and the messages of its BP window (and the
     window's place on the grid, which decides where it is clipped); two candidates with the same
     inputs get the same answer. ``out[t]`` hashes the window's clipping (the candidate's offsets
-    from the window's sides) and every evidence value (each plot's evidence divided by its
-    largest: BP does not see a plot's scale) and message, rounded to multiples of ``quantum``.
-    Equal inputs give equal signatures; equal signatures are checked by :func:`windows_agree`.
+    from the window's sides) and the :func:`plot_signatures` of its plots, row by row. Equal
+    inputs give equal signatures; equal signatures are checked by :func:`windows_agree`.
     """
-    rows, cols, k = phi.shape
-    n = cand_r.shape[0]
-    inv_q = 1.0 / quantum
-    mult = np.uint64(0x517CC1B727220A95)
-    for t in prange(n):
+    rows, cols = plot_sig.shape
+    for t in prange(cand_r.shape[0]):
         r = cand_r[t]
         c = cand_c[t]
         r0, r1, c0, c1 = _window_bounds(r, c, rows, cols, half_r, half_c)
         h = np.uint64(0)
         for v in (r - r0, r1 - r, c - c0, c1 - c):
-            h = (((h << np.uint64(5)) | (h >> np.uint64(59))) ^ np.uint64(v)) * mult
+            h = _mix(h, np.uint64(v))
         for rr in range(r0, r1):
             for cc in range(c0, c1):
-                m = 0.0
-                for x in range(k):
-                    if phi[rr, cc, x] > m:
-                        m = phi[rr, cc, x]
-                scale = inv_q / m if m > 0.0 else 0.0
-                for x in range(k):
-                    q = np.uint64(np.int64(np.floor(phi[rr, cc, x] * scale + 0.5)))
-                    h = (((h << np.uint64(5)) | (h >> np.uint64(59))) ^ q) * mult
-                for d in range(4):
-                    for x in range(k):
-                        q = np.uint64(np.int64(np.floor(msgs[d, rr, cc, x] * inv_q + 0.5)))
-                        h = (((h << np.uint64(5)) | (h >> np.uint64(59))) ^ q) * mult
+                h = _mix(h, plot_sig[rr, cc])
         out[t] = h
 
 
 @njit(cache=True, parallel=True)
-def windows_agree(phi, msgs, cand_r, cand_c, rep, half_r, half_c, quantum, out):
-    """``out[t]``: candidate t's BP window has the clipping of candidate ``rep[t]``'s and inputs
-    (scaled evidence, messages) within ``quantum`` of them everywhere."""
-    rows, cols, k = phi.shape
-    n = cand_r.shape[0]
-    for t in prange(n):
+def windows_agree(plot_sig, cand_r, cand_c, rep, half_r, half_c, out):
+    """``out[t]``: candidate t's BP window has the clipping of candidate ``rep[t]``'s and the
+    same plot signatures cell by cell (a window signature's collision is caught here)."""
+    rows, cols = plot_sig.shape
+    for t in prange(cand_r.shape[0]):
         a_r0, a_r1, a_c0, a_c1 = _window_bounds(cand_r[t], cand_c[t], rows, cols, half_r, half_c)
         s = rep[t]
         b_r0, b_r1, b_c0, b_c1 = _window_bounds(cand_r[s], cand_c[s], rows, cols, half_r, half_c)
         ok = (cand_r[t] - a_r0 == cand_r[s] - b_r0 and a_r1 - cand_r[t] == b_r1 - cand_r[s]
               and cand_c[t] - a_c0 == cand_c[s] - b_c0 and a_c1 - cand_c[t] == b_c1 - cand_c[s])
-        if ok:
-            for i in range(a_r1 - a_r0):
-                for j in range(a_c1 - a_c0):
-                    ra, ca, rb, cb = a_r0 + i, a_c0 + j, b_r0 + i, b_c0 + j
-                    ma = 0.0
-                    mb = 0.0
-                    for x in range(k):
-                        ma = max(ma, phi[ra, ca, x])
-                        mb = max(mb, phi[rb, cb, x])
-                    for x in range(k):
-                        va = phi[ra, ca, x] / ma if ma > 0.0 else 0.0
-                        vb = phi[rb, cb, x] / mb if mb > 0.0 else 0.0
-                        if abs(va - vb) > quantum:
-                            ok = False
-                    for d in range(4):
-                        for x in range(k):
-                            if abs(msgs[d, ra, ca, x] - msgs[d, rb, cb, x]) > quantum:
-                                ok = False
-                if not ok:
+        i = 0
+        while ok and i < a_r1 - a_r0:
+            for j in range(a_c1 - a_c0):
+                if plot_sig[a_r0 + i, a_c0 + j] != plot_sig[b_r0 + i, b_c0 + j]:
+                    ok = False
                     break
+            i += 1
         out[t] = ok
 
 

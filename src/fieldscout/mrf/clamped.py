@@ -21,7 +21,7 @@ from ..errors import InputError
 from . import _clamped_kernels, _kernels
 from .belief_propagation import Posterior
 
-__all__ = ["PhotoValueWindows", "drawn_utilities", "photo_value_windows"]
+__all__ = ["PhotoValueRuns", "PhotoValueWindows", "drawn_utilities", "photo_value_runs", "photo_value_windows"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +89,40 @@ def photo_value_windows(
         only. Each shared answer is within about ``reuse_tol`` of its own run (BP is smooth in
         its inputs; the runs themselves converge to ``tol``). 0: every candidate is run.
     """
+    runs = photo_value_runs(posterior, candidates, half, bp_margin=bp_margin,
+                            outcome_likelihoods=outcome_likelihoods, tol=tol, max_sweeps=max_sweeps,
+                            reuse_tol=reuse_tol)
+    if runs.expected.shape[0] == runs.candidates.size:
+        return PhotoValueWindows(runs.candidates, runs.half, runs.expected, runs.now)
+    return PhotoValueWindows(runs.candidates, runs.half, runs.expected[runs.source], runs.now[runs.source])
+
+
+@dataclass(frozen=True, eq=False)
+class PhotoValueRuns:
+    """:class:`PhotoValueWindows` before the shared runs are copied out to their candidates:
+    candidate ``t``'s windows are ``expected[source[t]]`` and ``now[source[t]]``. On a large
+    field most candidates share a few thousand runs, and the copies would cost more than the
+    runs (what :meth:`fieldscout.strategies.coverage.CoverageValues.from_posterior` reads)."""
+
+    candidates: NDArray[np.int64]
+    half: tuple[int, int]
+    expected: NDArray[np.float64]  # (runs, 2 * half_r + 1, 2 * half_c + 1)
+    now: NDArray[np.float64]
+    source: NDArray[np.int64]  # (candidates,)
+
+
+def photo_value_runs(
+    posterior: Posterior,
+    candidates: ArrayLike,
+    half: tuple[int, int],
+    *,
+    bp_margin: int = 1,
+    outcome_likelihoods: ArrayLike | None = None,
+    tol: float = 3e-4,
+    max_sweeps: int = 50,
+    reuse_tol: float = 0.0,
+) -> PhotoValueRuns:
+    """:func:`photo_value_windows` (same arguments), each shared run once."""
     grid = posterior.grid
     k = posterior.model.n_classes
     cand = grid.check_plots(np.atleast_1d(np.asarray(candidates, dtype=np.int64)), "candidate plot")
@@ -98,42 +132,42 @@ def photo_value_windows(
     lik = np.eye(k) if outcome_likelihoods is None else np.asarray(outcome_likelihoods, dtype=np.float64)
     if lik.ndim != 2 or lik.shape[1] != k or np.any(lik < 0) or not np.all(np.isfinite(lik)):
         raise InputError(f"outcome_likelihoods must be an (outcomes, {k}) array of probabilities")
-    shape = (cand.size, 2 * hr + 1, 2 * hc + 1)
-    expected = np.empty(shape)
-    now = np.empty(shape)
     if not reuse_tol >= 0:
         raise InputError(f"reuse_tol must be >= 0, got {reuse_tol!r}")
-    if cand.size:
-        r, c = np.divmod(cand, grid.cols)
-        r, c = r.astype(np.int64), c.astype(np.int64)
-        phi = np.ascontiguousarray(posterior.evidence)
-        msgs = np.ascontiguousarray(posterior.messages)
-        bp_r, bp_c = hr + bp_margin, hc + bp_margin
-        run = np.arange(cand.size)
-        source = run
-        if reuse_tol > 0 and cand.size > 1:
-            sig = np.empty(cand.size, dtype=np.uint64)
-            _clamped_kernels.window_signatures(phi, msgs, r, c, bp_r, bp_c, float(reuse_tol), sig)
-            _, first, inverse = np.unique(sig, return_index=True, return_inverse=True)
-            rep = first[inverse.ravel()]
-            agree = np.empty(cand.size, dtype=np.bool_)
-            _clamped_kernels.windows_agree(phi, msgs, r, c, rep, bp_r, bp_c, float(reuse_tol), agree)
-            source = np.where(agree, rep, run)  # a (vanishingly rare) hash collision runs its own
-            run = np.flatnonzero(source == run)
-            slot = np.empty(cand.size, dtype=np.int64)
-            slot[run] = np.arange(run.size)
-            source = slot[source]
-        exp_run = np.empty((run.size, *shape[1:]))
-        now_run = np.empty((run.size, *shape[1:]))
-        _clamped_kernels.photo_value_kernel(
-            phi, msgs, _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across),
-            np.ascontiguousarray(lik), r[run], c[run], bp_r, bp_c, hr, hc, float(tol), int(max_sweeps),
-            exp_run, now_run)
-        if run.size == cand.size:
-            expected, now = exp_run, now_run
-        else:
-            expected, now = exp_run[source], now_run[source]
-    return PhotoValueWindows(cand, (hr, hc), expected, now)
+    window = (2 * hr + 1, 2 * hc + 1)
+    source = np.arange(cand.size)
+    if not cand.size:
+        return PhotoValueRuns(cand, (hr, hc), np.empty((0, *window)), np.empty((0, *window)), source)
+    r, c = np.divmod(cand, grid.cols)
+    r, c = r.astype(np.int64), c.astype(np.int64)
+    phi = np.ascontiguousarray(posterior.evidence)
+    msgs = np.ascontiguousarray(posterior.messages)
+    bp_r, bp_c = hr + bp_margin, hc + bp_margin
+    run = source
+    if reuse_tol > 0 and cand.size > 1:
+        # each plot hashed once, each window from its plots' hashes
+        plot_sig = np.zeros(grid.shape, dtype=np.uint64)
+        box = (max(int(r.min()) - bp_r, 0), min(int(r.max()) + bp_r + 1, grid.rows),
+               max(int(c.min()) - bp_c, 0), min(int(c.max()) + bp_c + 1, grid.cols))
+        _clamped_kernels.plot_signatures(phi, msgs, *box, float(reuse_tol), plot_sig)
+        sig = np.empty(cand.size, dtype=np.uint64)
+        _clamped_kernels.window_signatures(plot_sig, r, c, bp_r, bp_c, sig)
+        _, first, inverse = np.unique(sig, return_index=True, return_inverse=True)
+        rep = first[inverse.ravel()]
+        agree = np.empty(cand.size, dtype=np.bool_)
+        _clamped_kernels.windows_agree(plot_sig, r, c, rep, bp_r, bp_c, agree)
+        shared = np.where(agree, rep, source)  # a (vanishingly rare) hash collision runs its own
+        run = np.flatnonzero(shared == source)
+        slot = np.empty(cand.size, dtype=np.int64)
+        slot[run] = np.arange(run.size)
+        source = slot[shared]
+    expected = np.empty((run.size, *window))
+    now = np.empty((run.size, *window))
+    _clamped_kernels.photo_value_kernel(
+        phi, msgs, _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across),
+        np.ascontiguousarray(lik), r[run], c[run], bp_r, bp_c, hr, hc, float(tol), int(max_sweeps),
+        expected, now)
+    return PhotoValueRuns(cand, (hr, hc), expected, now, source)
 
 
 def drawn_utilities(

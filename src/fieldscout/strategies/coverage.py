@@ -48,15 +48,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
 
 from ..costs import CostModel
 from ..errors import InputError
 from ..grid import FieldGrid
 from ..mrf.belief_propagation import Posterior
-from ..mrf.clamped import photo_value_windows
+from ..mrf.clamped import photo_value_runs
 from ..planning.ordering import polish_path
 
 __all__ = ["LARGE_FIELD_PLOTS", "OBJECTIVES", "REUSE_TOL", "TARGET_CANDIDATES", "CoverageValues", "Objective",
@@ -128,23 +129,23 @@ class CoverageValues:
             cand = grid.check_plots(np.atleast_1d(np.asarray(candidates, dtype=np.int64)), "candidate plot")
         if reuse_tol is None:
             reuse_tol = REUSE_TOL if grid.n_plots > LARGE_FIELD_PLOTS else 0.0
-        pv = photo_value_windows(posterior, cand, half, outcome_likelihoods=outcome_likelihoods, tol=tol,
-                                 bp_margin=bp_margin, reuse_tol=reuse_tol)
-        dr, dc = pv.offsets()
-        r, c = np.divmod(cand, grid.cols)
-        rr = r[:, None, None] + dr[None]
-        cc = c[:, None, None] + dc[None]
-        on = (rr >= 0) & (rr < grid.rows) & (cc >= 0) & (cc < grid.cols)
-        plots = np.where(on, rr * grid.cols + cc, 0).reshape(cand.size, dr.size)
-        valid = on.reshape(cand.size, dr.size) & inside[plots]
-        value = np.where(valid, np.nan_to_num(pv.expected.reshape(cand.size, dr.size)), 0.0)
+        pv = photo_value_runs(posterior, cand, half, outcome_likelihoods=outcome_likelihoods, tol=tol,
+                              bp_margin=bp_margin, reuse_tol=reuse_tol)
+        hr, hc = pv.half
+        width = (2 * hr + 1) * (2 * hc + 1)
+        plots = np.empty((cand.size, width), dtype=np.int64)
+        valid = np.empty((cand.size, width), dtype=np.bool_)
+        value = np.empty((cand.size, width))
+        _window_rows(pv.expected, pv.source, cand.astype(np.int64), grid.rows, grid.cols, hr, hc,
+                     np.ascontiguousarray(inside), plots, valid, value)
         # the candidate seen from j: j lies at (dr, dc) from i, so i lies at (-dr, -dc) from j
+        dr, dc = np.mgrid[-hr: hr + 1, -hc: hc + 1]
         side = np.where(np.abs(dr) >= np.abs(dc), np.where(dr > 0, _SIDE_UP, _SIDE_DOWN),
                         np.where(dc > 0, _SIDE_LEFT, _SIDE_RIGHT))
         side = np.where((dr == 0) & (dc == 0), _SELF, side).astype(np.int8).ravel()
         now = posterior.max_marginals().copy()
         now[~inside | posterior.observed_mask] = 1.0
-        return cls(cand.astype(np.int64), plots.astype(np.int64), value, valid,
+        return cls(cand.astype(np.int64), plots, value, valid,
                    np.ascontiguousarray(np.broadcast_to(side, plots.shape)), now, (int(half[0]), int(half[1])))
 
     def updated(self, before: Posterior, after: Posterior, half: tuple[int, int], *,
@@ -172,6 +173,36 @@ class CoverageValues:
         return CoverageValues(merge(self.candidates, fresh.candidates), merge(self.plots, fresh.plots),
                               merge(self.value, fresh.value), merge(self.valid, fresh.valid),
                               merge(self.side, fresh.side), now, self.half)
+
+
+@njit(cache=True, parallel=True)
+def _window_rows(expected, source, cand, rows, cols, hr, hc, inside, plots, valid, value):
+    """Candidate t's window cells: ``plots[t, q]`` (0 off the grid), ``valid[t, q]`` (on the
+    grid and inside the field) and ``value[t, q]``, its shared run's ``a(i, j)`` where valid,
+    else 0 (NaN read as 0, infinities clipped to the largest floats, as ``numpy.nan_to_num``)."""
+    w = 2 * hc + 1
+    big = np.finfo(np.float64).max
+    for t in prange(cand.shape[0]):
+        r = cand[t] // cols
+        c = cand[t] - r * cols
+        s = source[t]
+        for i in range(2 * hr + 1):
+            rr = r + i - hr
+            for j in range(w):
+                cc = c + j - hc
+                q = i * w + j
+                if 0 <= rr < rows and 0 <= cc < cols:
+                    p = rr * cols + cc
+                    plots[t, q] = p
+                    if inside[p]:
+                        e = expected[s, i, j]
+                        valid[t, q] = True
+                        value[t, q] = 0.0 if np.isnan(e) else min(max(e, -big), big)
+                        continue
+                else:
+                    plots[t, q] = 0
+                valid[t, q] = False
+                value[t, q] = 0.0
 
 
 def _box_dilate(mask: NDArray[np.bool_], hr: int, hc: int) -> NDArray[np.bool_]:
@@ -466,49 +497,48 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
     return length, used, slots_left, total
 
 
-@njit(cache=True)
-def _set_values(starts, members, plots, value, valid, side, now, sectors):
-    """The objective of each photo set (members[starts[s]:starts[s+1]] are candidate rows)."""
-    n_sets = starts.shape[0] - 1
-    out = np.empty(n_sets)
+@njit(cache=True, nogil=True)
+def _facility_sets(lo, hi, starts, members, plots, value, valid, side, now, base, out):
+    """:func:`_set_values` of sets ``lo:hi``, facility location: only the best informant of each
+    plot beside itself and its own photo count (:func:`_plot_value`), without the per-side
+    bookkeeping."""
+    n = now.shape[0]
+    top = np.zeros(n)
+    own = np.zeros(n)
+    for s in range(lo, hi):
+        gain = 0.0
+        for m in range(starts[s], starts[s + 1]):
+            t = members[m]
+            for q in range(plots.shape[1]):
+                if valid[t, q]:
+                    j = plots[t, q]
+                    a = value[t, q]
+                    mine = side[t, q] == _SELF
+                    if a <= (own[j] if mine else top[j]):
+                        continue  # no change of the plot's value
+                    before = 1.0 if own[j] >= 1.0 else max(now[j], max(top[j], own[j]))
+                    if mine:
+                        own[j] = a
+                    else:
+                        top[j] = a
+                    gain += (1.0 if own[j] >= 1.0 else max(now[j], max(top[j], own[j]))) - before
+        out[s] = base + gain
+        for m in range(starts[s], starts[s + 1]):
+            t = members[m]
+            for q in range(plots.shape[1]):
+                if valid[t, q]:
+                    top[plots[t, q]] = 0.0
+                    own[plots[t, q]] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def _sector_sets(lo, hi, starts, members, plots, value, valid, side, now, base, out):
+    """:func:`_set_values` of sets ``lo:hi``, the sectors objective."""
     n = now.shape[0]
     best = np.zeros((n, 5))
     touched = np.zeros(n, dtype=np.bool_)
     scratch = np.empty(5)
-    base = 0.0
-    for j in range(n):
-        base += now[j]
-    if not sectors:
-        # facility location needs only the best informant of each plot beside itself and its
-        # own photo (:func:`_plot_value`): the same sums, without the per-side bookkeeping
-        top = np.zeros(n)
-        own = np.zeros(n)
-        for s in range(n_sets):
-            gain = 0.0
-            for m in range(starts[s], starts[s + 1]):
-                t = members[m]
-                for q in range(plots.shape[1]):
-                    if valid[t, q]:
-                        j = plots[t, q]
-                        a = value[t, q]
-                        mine = side[t, q] == _SELF
-                        if a <= (own[j] if mine else top[j]):
-                            continue  # no change of the plot's value
-                        before = 1.0 if own[j] >= 1.0 else max(now[j], max(top[j], own[j]))
-                        if mine:
-                            own[j] = a
-                        else:
-                            top[j] = a
-                        gain += (1.0 if own[j] >= 1.0 else max(now[j], max(top[j], own[j]))) - before
-            out[s] = base + gain
-            for m in range(starts[s], starts[s + 1]):
-                t = members[m]
-                for q in range(plots.shape[1]):
-                    if valid[t, q]:
-                        top[plots[t, q]] = 0.0
-                        own[plots[t, q]] = 0.0
-        return out
-    for s in range(n_sets):
+    for s in range(lo, hi):
         gain = 0.0
         for m in range(starts[s], starts[s + 1]):
             t = members[m]
@@ -522,9 +552,9 @@ def _set_values(starts, members, plots, value, valid, side, now, sectors):
                     continue
                 for v in range(5):
                     scratch[v] = best[j, v]
-                before = _plot_value(now[j], scratch, sectors)
+                before = _plot_value(now[j], scratch, True)
                 scratch[u] = a
-                gain += _plot_value(now[j], scratch, sectors) - before
+                gain += _plot_value(now[j], scratch, True) - before
                 best[j, u] = a
                 touched[j] = True
         out[s] = base + gain
@@ -537,6 +567,31 @@ def _set_values(starts, members, plots, value, valid, side, now, sectors):
                         for v in range(5):
                             best[j, v] = 0.0
                         touched[j] = False
+
+
+@njit(cache=True, nogil=True)
+def _total(now):
+    base = 0.0
+    for j in range(now.shape[0]):
+        base += now[j]
+    return base
+
+
+@njit(cache=True, parallel=True)
+def _set_values(starts, members, plots, value, valid, side, now, sectors, blocks):
+    """The objective of each photo set (members[starts[s]:starts[s+1]] are candidate rows), the
+    sets shared out in ``blocks`` runs with their own scratch (each set's value is its own: the
+    same floats for any ``blocks``)."""
+    n_sets = starts.shape[0] - 1
+    out = np.empty(n_sets)
+    base = _total(now)
+    for b in prange(blocks):
+        lo = b * n_sets // blocks
+        hi = (b + 1) * n_sets // blocks
+        if sectors:
+            _sector_sets(lo, hi, starts, members, plots, value, valid, side, now, base, out)
+        else:
+            _facility_sets(lo, hi, starts, members, plots, value, valid, side, now, base, out)
     return out
 
 
@@ -554,8 +609,10 @@ def objective_values(values: CoverageValues, photo_sets: Sequence[ArrayLike],
         members.append(r[r >= 0])
         starts.append(starts[-1] + int((r >= 0).sum()))
     flat = np.concatenate(members) if members else np.zeros(0, dtype=np.int64)
+    # a block per thread when the sets are many (a large field's screen: ~1,000 designs)
+    blocks = max(1, min(numba.get_num_threads(), len(photo_sets) // 64))
     return _set_values(np.asarray(starts, dtype=np.int64), flat.astype(np.int64), values.plots, values.value,
-                       values.valid, values.side, values.now, objective == "sectors")
+                       values.valid, values.side, values.now, objective == "sectors", blocks)
 
 
 def plan_coverage(values: CoverageValues, grid: FieldGrid, cost_model: CostModel, *, budget: float, start: int,
