@@ -227,6 +227,31 @@ def test_fit_is_deterministic_including_warm_starts(small_case):
     assert bethe[0] == bethe[1]
 
 
+@pytest.mark.parametrize("pair_form", ["linear", "potts"])
+def test_fit_is_the_same_on_one_thread_and_on_several(small_case, pair_form, monkeypatch):
+    from fieldscout.mrf import fitting
+
+    grid, _, obs = small_case
+    start = MRFParameters.default(3, pair_form=pair_form).build(grid)
+    first = dict(list(obs.items())[:30])
+    conf = np.array([[0.8, 0.1, 0.1], [0.1, 0.8, 0.1], [0.1, 0.1, 0.8]])
+    soft = {p: conf[:, c] for p, c in list(obs.items())[30:36]}
+
+    def chain(threads):
+        # the grid points and the Hessian's columns go to this many threads (numba's setting)
+        monkeypatch.setattr(fitting.numba, "get_num_threads", lambda: threads)
+        a = fit_parameters(start, first)  # cold: the grid's first pass
+        b = fit_parameters(start, obs, likelihoods=soft, warm_start=a.exact_warm_start())
+        c = fit_parameters(start, obs, likelihoods=soft, warm_start=b)  # the whole state kept
+        d = fit_parameters(start, obs, method="bethe")  # Newton with difference Hessians
+        return [(r.parameters, r.log_evidence, r.sweeps, r.steps, r.converged, r.coupling_weights.tolist())
+                for r in (a, b, c, d)]
+
+    serial = chain(1)
+    assert chain(3) == serial
+    assert chain(2) == serial
+
+
 def test_warm_start_reuses_the_grid_and_agrees_with_a_cold_fit(small_case):
     grid, _, obs = small_case
     start = MRFParameters.default(3).build(grid)

@@ -29,9 +29,11 @@ import functools
 import logging
 import math
 from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -366,6 +368,16 @@ class _Side:
         return value, np.concatenate([self.counts[1:], [stat_t, stat_o]])
 
 
+@dataclass
+class _Sweeps:
+    """What :func:`_converge` counts for a run: its settings, sweeps and convergence."""
+
+    tol: float
+    max_iters: int
+    sweeps: int = 0
+    converged: bool = True
+
+
 def _send(log_t: NDArray, log_o: NDArray) -> NDArray:
     return _kernels.send_matrices(np.exp(log_t - log_t.max()), np.exp(log_o - log_o.max()))
 
@@ -464,19 +476,31 @@ class _Bethe:
             value, grad = self(full(za))
             return value, grad[active]
 
+        def column(za: NDArray, grad: NDArray, j: int) -> tuple[NDArray, _Bethe]:
+            # from a copy of the messages at za: the columns do not depend on their order
+            e = np.zeros(za.size)
+            e[j] = fd_step
+            f, c = self.free, self.clamped
+            twin = _Bethe(self.layout, _Side(f.evidence, f.msgs.copy(), f.tol, f.max_iters),
+                          _Side(c.evidence, c.msgs.copy(), c.tol, c.max_iters), self.prior, align_free=False)
+            return (twin(full(za + e))[1][active] - grad) / fd_step, twin
+
         def hess(za: NDArray, grad: NDArray) -> NDArray:
             if hessian is not None:
                 return hessian
-            # forward differences from the messages at za, restored after each so that the
-            # optimiser's path does not depend on the order of the columns
-            saved = self.free.msgs.copy(), self.clamped.msgs.copy()
-            h = np.empty((za.size, za.size))
-            for j in range(za.size):
-                e = np.zeros(za.size)
-                e[j] = fd_step
-                h[:, j] = (fun(za + e)[1] - grad) / fd_step
-                self.free.msgs[...], self.clamped.msgs[...] = saved
-            return h
+            # forward differences; the kernels release the GIL, so the columns share the threads
+            # numba may use
+            threads = min(numba.get_num_threads(), za.size)
+            if threads > 1:
+                with ThreadPoolExecutor(threads) as pool:
+                    done = list(pool.map(lambda j: column(za, grad, j), range(za.size)))
+            else:
+                done = [column(za, grad, j) for j in range(za.size)]
+            for _, twin in done:
+                for mine, theirs in ((self.free, twin.free), (self.clamped, twin.clamped)):
+                    mine.sweeps += theirs.sweeps
+                    mine.converged = mine.converged and theirs.converged
+            return np.stack([col for col, _ in done], axis=1)
 
         za, value, steps, converged, h = _newton(fun, base[active], hess, max_steps, step_tol, max_move=1.0)
         return full(za), value, steps, converged, h
@@ -654,29 +678,48 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
     entered = uniform * _evidence_factor(layout, seq[:known])
     none = _Evidence.none(layout)
     learned = np.empty(g_count)
-    for g in range(g_count):
-        log_t, log_o = betas[g, 0] * layout.feature, betas[g, 1] * layout.feature
-        sendm = _send(log_t, log_o)
-        if known == 0:
+    sends = [_send(betas[g, 0] * layout.feature, betas[g, 1] * layout.feature) for g in range(g_count)]
+    if known == 0:  # each point's free fixed point, from its neighbour's (a closer start than uniform)
+        for g in range(g_count):
             if g > 0:
-                free0[g] = free0[g - 1]  # the neighbour's fixed point is a closer start than uniform
-            _converge(uniform, free0[g], sendm, side)
+                free0[g] = free0[g - 1]
+            _converge(uniform, free0[g], sends[g], side)
             clamped0[g] = free0[g]
+    u1_changed = previous is not None and not np.array_equal(u1, previous.u1)
+
+    def point(g: int) -> _Sweeps:
+        """Grid point g: its own messages, log-likelihoods and sweep count (the points are
+        independent, so they can run in any order, on any thread, to the same floats)."""
+        count = _Sweeps(side.tol, side.max_iters)
+        log_t, log_o = betas[g, 0] * layout.feature, betas[g, 1] * layout.feature
         phi = entered.copy()
-        loglik[g] = _fitting_kernels.predictive_pass(phi, clamped0[g], sendm, plot_r, plot_c, lik, PASS_TOL, 200,
+        loglik[g] = _fitting_kernels.predictive_pass(phi, clamped0[g], sends[g], plot_r, plot_c, lik, PASS_TOL, 200,
                                                      float(loglik[g]))
         # the pass leaves every message within PASS_TOL of its fixed point, and the Bethe
         # log Z is stationary there: no global run needed
-        c0 = _bethe_side(layout, zero, evidence, clamped0[g], log_t, log_o, side, converge=False)[0]
+        c0 = _bethe_side(layout, zero, evidence, clamped0[g], log_t, log_o, count, converge=False)[0]
         if fresh_sides:
             aligned0[g], clamped1[g], free1[g] = clamped0[g], clamped0[g], clamped0[g]
-            free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, side)[0]
+            free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, count)[0]
         # the free model with u1 is photo-free (known > 0: previous is set)
-        if fresh_sides or (previous is not None and not np.array_equal(u1, previous.u1)):
-            free1_log_z[g] = _bethe_side(layout, u1, none, free1[g], log_t, log_o, side)[0]
-        excess = (_bethe_side(layout, u1, evidence, clamped1[g], log_t, log_o, side)[0] - free1_log_z[g]
+        if fresh_sides or u1_changed:
+            free1_log_z[g] = _bethe_side(layout, u1, none, free1[g], log_t, log_o, count)[0]
+        excess = (_bethe_side(layout, u1, evidence, clamped1[g], log_t, log_o, count)[0] - free1_log_z[g]
                   - c0 + free_log_z[g])
         learned[g] = loglik[g] + excess
+        return count
+
+    # the kernels release the GIL: the points share the threads numba may use (one in a
+    # campaign's workers, where this runs in order)
+    threads = min(numba.get_num_threads(), g_count)
+    if threads > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            counts = list(pool.map(point, range(g_count)))
+    else:
+        counts = [point(g) for g in range(g_count)]
+    for count in counts:
+        side.sweeps += count.sweeps
+        side.converged = side.converged and count.converged
     state = _GridState(key, seq, betas, u1.copy(), loglik, free_log_z, free1_log_z, free0, clamped0, aligned0, free1,
                        clamped1)
     return loglik, learned, state
