@@ -57,30 +57,69 @@ def _coverage_values_restated(post, half, cand, **options):
     return plots, valid, value
 
 
-@pytest.mark.parametrize("shape, with_mask", [((75, 70), False), ((60, 64), True)])
-def test_coverage_values_are_their_windows(shape, with_mask):
-    grid = fs.FieldGrid(*shape)
+def _shared_groups(post, cand, half, quantum):
+    """For each candidate, the first candidate whose BP window reads the same inputs rounded to
+    multiples of ``quantum`` (its clipping, each plot's evidence over its largest, the messages):
+    the old rule, restated with NumPy, that the shared runs must follow."""
+    grid = post.grid
+    phi = np.asarray(post.evidence)
+    top = phi.max(axis=-1, keepdims=True)
+    scaled = np.where(top > 0, phi / np.where(top > 0, top, 1.0), 0.0)
+    msgs = np.moveaxis(np.asarray(post.messages), 0, 2).reshape(*grid.shape, -1)
+    rounded = np.floor(np.concatenate([scaled, msgs], axis=-1) / quantum + 0.5).astype(np.int64)
+    first, out = {}, []
+    for t, p in enumerate(cand.tolist()):
+        r, c = divmod(p, grid.cols)
+        r0, r1 = max(r - half[0], 0), min(r + half[0] + 1, grid.rows)
+        c0, c1 = max(c - half[1], 0), min(c + half[1] + 1, grid.cols)
+        key = (r - r0, r1 - r, c - c0, c1 - c, rounded[r0:r1, c0:c1].tobytes())
+        out.append(first.setdefault(key, t))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("model_name, with_photos, with_mask, most_runs", [("m1", False, False, 0.25),
+                                                                        ("m2", True, True, 0.99)])
+def test_coverage_values_are_their_windows(model_name, with_photos, with_mask, most_runs):
+    from fieldscout.mrf.clamped import photo_value_runs
+
+    grid = fs.FieldGrid(60, 64)
     mask = None
     if with_mask:
         rr, cc = np.mgrid[: grid.rows, : grid.cols]
         mask = (((rr - 30) / 28.0) ** 2 + ((cc - 32) / 30.0) ** 2 <= 1).ravel()
-    model = fs.mrf.m2(grid, mask=mask) if mask is not None else fs.mrf.m2(grid)
-    truth = model.sample(1, seed=2)[0].ravel()
-    inside = np.flatnonzero(model.mask)
-    post = model.posterior({int(p): int(truth[p]) for p in inside[::97]})
-    cand = np.flatnonzero(model.mask & ~post.observed_mask)[::2]
+    model = fs.mrf.MODELS[model_name](grid, mask=mask) if mask is not None else fs.mrf.MODELS[model_name](grid)
+    post = model.posterior()
+    if with_photos:
+        truth = model.sample(1, seed=2)[0].ravel()
+        post = model.posterior({int(p): int(truth[p]) for p in np.flatnonzero(model.mask)[::397]})
+    cand = np.flatnonzero(model.mask & ~post.observed_mask)
     conf = np.full((4, 4), 0.05)
     np.fill_diagonal(conf, 0.85)
-    assert grid.n_plots > LARGE_FIELD_PLOTS  # windows are shared: some candidates read another's run
+    assert grid.n_plots > LARGE_FIELD_PLOTS
+    half = (2, 3)
+    runs = photo_value_runs(post, cand, half, bp_margin=0, tol=1e-3, reuse_tol=survey.REUSE_TOL)
+    assert runs.expected.shape[0] < most_runs * cand.size  # windows share runs
+    groups = _shared_groups(post, cand, half, survey.REUSE_TOL)
+    # candidate t reads the run of the first candidate with its inputs, and only those share one
+    firsts = np.unique(groups)
+    np.testing.assert_array_equal(runs.source, np.searchsorted(firsts, groups))
     for camera in (None, conf.T):
-        values = CoverageValues.from_posterior(post, (3, 6), cand, outcome_likelihoods=camera, tol=1e-3)
-        plots, valid, value = _coverage_values_restated(post, (3, 6), cand, outcome_likelihoods=camera, tol=1e-3,
+        values = CoverageValues.from_posterior(post, half, cand, outcome_likelihoods=camera, tol=1e-3)
+        plots, valid, value = _coverage_values_restated(post, half, cand, outcome_likelihoods=camera, tol=1e-3,
                                                         reuse_tol=survey.REUSE_TOL)
         np.testing.assert_array_equal(values.candidates, cand)
         np.testing.assert_array_equal(values.plots, plots)
         np.testing.assert_array_equal(values.valid, valid)
         np.testing.assert_array_equal(values.value, value)
         assert values.side.shape == plots.shape
+
+
+def test_reuse_tolerance_is_checked():
+    post = fs.mrf.m1(fs.FieldGrid(6, 9)).posterior()
+    with pytest.raises(fs.InputError, match="reuse_tol"):
+        photo_value_windows(post, [10, 11], (2, 2), reuse_tol=1e-20)
+    with pytest.raises(fs.InputError, match="reuse_tol"):
+        photo_value_windows(post, [10, 11], (2, 2), reuse_tol=-1.0)
 
 
 def test_objective_values_do_not_depend_on_the_threads():

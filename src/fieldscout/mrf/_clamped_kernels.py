@@ -158,7 +158,8 @@ def window_signatures(plot_sig, cand_r, cand_c, half_r, half_c, out):
 @njit(cache=True, parallel=True)
 def windows_agree(plot_sig, cand_r, cand_c, rep, half_r, half_c, out):
     """``out[t]``: candidate t's BP window has the clipping of candidate ``rep[t]``'s and the
-    same plot signatures cell by cell (a window signature's collision is caught here)."""
+    same plot signatures cell by cell. This catches a collision of two windows' signatures; one
+    of two plots' 64-bit signatures (about 2^-64 a pair) would pass."""
     rows, cols = plot_sig.shape
     for t in prange(cand_r.shape[0]):
         a_r0, a_r1, a_c0, a_c1 = _window_bounds(cand_r[t], cand_c[t], rows, cols, half_r, half_c)

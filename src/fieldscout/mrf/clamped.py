@@ -21,7 +21,8 @@ from ..errors import InputError
 from . import _clamped_kernels, _kernels
 from .belief_propagation import Posterior
 
-__all__ = ["PhotoValueRuns", "PhotoValueWindows", "drawn_utilities", "photo_value_runs", "photo_value_windows"]
+__all__ = ["MIN_REUSE_TOL", "PhotoValueRuns", "PhotoValueWindows", "drawn_utilities", "photo_value_runs",
+           "photo_value_windows"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,6 +98,11 @@ def photo_value_windows(
     return PhotoValueWindows(runs.candidates, runs.half, runs.expected[runs.source], runs.now[runs.source])
 
 
+#: The finest ``reuse_tol``: inputs are rounded to multiples of it as 64-bit integers, and BP's
+#: inputs (at most 1) stay far inside their range above it.
+MIN_REUSE_TOL = 1e-12
+
+
 @dataclass(frozen=True, eq=False)
 class PhotoValueRuns:
     """:class:`PhotoValueWindows` before the shared runs are copied out to their candidates:
@@ -132,8 +138,8 @@ def photo_value_runs(
     lik = np.eye(k) if outcome_likelihoods is None else np.asarray(outcome_likelihoods, dtype=np.float64)
     if lik.ndim != 2 or lik.shape[1] != k or np.any(lik < 0) or not np.all(np.isfinite(lik)):
         raise InputError(f"outcome_likelihoods must be an (outcomes, {k}) array of probabilities")
-    if not reuse_tol >= 0:
-        raise InputError(f"reuse_tol must be >= 0, got {reuse_tol!r}")
+    if not (reuse_tol == 0 or reuse_tol >= MIN_REUSE_TOL):
+        raise InputError(f"reuse_tol must be 0 or at least {MIN_REUSE_TOL:g}, got {reuse_tol!r}")
     window = (2 * hr + 1, 2 * hc + 1)
     source = np.arange(cand.size)
     if not cand.size:

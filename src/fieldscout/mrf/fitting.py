@@ -476,14 +476,17 @@ class _Bethe:
             value, grad = self(full(za))
             return value, grad[active]
 
-        def column(za: NDArray, grad: NDArray, j: int) -> tuple[NDArray, _Bethe]:
+        def column(za: NDArray, grad: NDArray, j: int) -> tuple[NDArray, tuple[_Sweeps, _Sweeps]]:
             # from a copy of the messages at za: the columns do not depend on their order
             e = np.zeros(za.size)
             e[j] = fd_step
             f, c = self.free, self.clamped
             twin = _Bethe(self.layout, _Side(f.evidence, f.msgs.copy(), f.tol, f.max_iters),
                           _Side(c.evidence, c.msgs.copy(), c.tol, c.max_iters), self.prior, align_free=False)
-            return (twin(full(za + e))[1][active] - grad) / fd_step, twin
+            col = (twin(full(za + e))[1][active] - grad) / fd_step
+            # only the counts are kept, not the copied messages
+            free, clamped = (_Sweeps(s.tol, s.max_iters, s.sweeps, s.converged) for s in (twin.free, twin.clamped))
+            return col, (free, clamped)
 
         def hess(za: NDArray, grad: NDArray) -> NDArray:
             if hessian is not None:
@@ -496,8 +499,8 @@ class _Bethe:
                     done = list(pool.map(lambda j: column(za, grad, j), range(za.size)))
             else:
                 done = [column(za, grad, j) for j in range(za.size)]
-            for _, twin in done:
-                for mine, theirs in ((self.free, twin.free), (self.clamped, twin.clamped)):
+            for _, (free, clamped) in done:
+                for mine, theirs in ((self.free, free), (self.clamped, clamped)):
                     mine.sweeps += theirs.sweeps
                     mine.converged = mine.converged and theirs.converged
             return np.stack([col for col, _ in done], axis=1)
