@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -54,7 +55,39 @@ class PhotoValueWindows:
         return dr, dc
 
 
-def photo_value_windows(
+def photo_value_windows(posterior: Posterior, candidates: ArrayLike, half: tuple[int, int],
+                        **options: Any) -> PhotoValueWindows:
+    """Expected max-marginals around each candidate after photographing it: the windows of
+    :func:`photo_value_runs` (same arguments), one per candidate."""
+    return photo_value_runs(posterior, candidates, half, **options).windows()
+
+
+#: The finest ``reuse_tol``: inputs are rounded to multiples of it as 64-bit integers, and BP's
+#: inputs (at most 1) stay far inside their range above it.
+MIN_REUSE_TOL = 1e-12
+
+
+@dataclass(frozen=True, eq=False)
+class PhotoValueRuns:
+    """:class:`PhotoValueWindows` before the shared runs are copied out to their candidates:
+    candidate ``t``'s windows are ``expected[source[t]]`` and ``now[source[t]]``. On a large
+    field most candidates share a few thousand runs, and the copies would cost more than the
+    runs (what :meth:`fieldscout.strategies.coverage.CoverageValues.from_posterior` reads)."""
+
+    candidates: NDArray[np.int64]
+    half: tuple[int, int]
+    expected: NDArray[np.float64]  # (runs, 2 * half_r + 1, 2 * half_c + 1)
+    now: NDArray[np.float64]
+    source: NDArray[np.int64]  # (candidates,)
+
+    def windows(self) -> PhotoValueWindows:
+        """Each candidate's own windows (the runs themselves when none is shared)."""
+        if self.expected.shape[0] == self.candidates.size:
+            return PhotoValueWindows(self.candidates, self.half, self.expected, self.now)
+        return PhotoValueWindows(self.candidates, self.half, self.expected[self.source], self.now[self.source])
+
+
+def photo_value_runs(
     posterior: Posterior,
     candidates: ArrayLike,
     half: tuple[int, int],
@@ -64,8 +97,9 @@ def photo_value_windows(
     tol: float = 3e-4,
     max_sweeps: int = 50,
     reuse_tol: float = 0.0,
-) -> PhotoValueWindows:
-    """Expected max-marginals around each candidate after photographing it.
+) -> PhotoValueRuns:
+    """Expected max-marginals around each candidate after photographing it, each shared run
+    once (:meth:`PhotoValueRuns.windows` gives them per candidate).
 
     Parameters
     ----------
@@ -90,45 +124,6 @@ def photo_value_windows(
         only. Each shared answer is within about ``reuse_tol`` of its own run (BP is smooth in
         its inputs; the runs themselves converge to ``tol``). 0: every candidate is run.
     """
-    runs = photo_value_runs(posterior, candidates, half, bp_margin=bp_margin,
-                            outcome_likelihoods=outcome_likelihoods, tol=tol, max_sweeps=max_sweeps,
-                            reuse_tol=reuse_tol)
-    if runs.expected.shape[0] == runs.candidates.size:
-        return PhotoValueWindows(runs.candidates, runs.half, runs.expected, runs.now)
-    return PhotoValueWindows(runs.candidates, runs.half, runs.expected[runs.source], runs.now[runs.source])
-
-
-#: The finest ``reuse_tol``: inputs are rounded to multiples of it as 64-bit integers, and BP's
-#: inputs (at most 1) stay far inside their range above it.
-MIN_REUSE_TOL = 1e-12
-
-
-@dataclass(frozen=True, eq=False)
-class PhotoValueRuns:
-    """:class:`PhotoValueWindows` before the shared runs are copied out to their candidates:
-    candidate ``t``'s windows are ``expected[source[t]]`` and ``now[source[t]]``. On a large
-    field most candidates share a few thousand runs, and the copies would cost more than the
-    runs (what :meth:`fieldscout.strategies.coverage.CoverageValues.from_posterior` reads)."""
-
-    candidates: NDArray[np.int64]
-    half: tuple[int, int]
-    expected: NDArray[np.float64]  # (runs, 2 * half_r + 1, 2 * half_c + 1)
-    now: NDArray[np.float64]
-    source: NDArray[np.int64]  # (candidates,)
-
-
-def photo_value_runs(
-    posterior: Posterior,
-    candidates: ArrayLike,
-    half: tuple[int, int],
-    *,
-    bp_margin: int = 1,
-    outcome_likelihoods: ArrayLike | None = None,
-    tol: float = 3e-4,
-    max_sweeps: int = 50,
-    reuse_tol: float = 0.0,
-) -> PhotoValueRuns:
-    """:func:`photo_value_windows` (same arguments), each shared run once."""
     grid = posterior.grid
     k = posterior.model.n_classes
     cand = grid.check_plots(np.atleast_1d(np.asarray(candidates, dtype=np.int64)), "candidate plot")

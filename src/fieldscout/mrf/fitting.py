@@ -1019,7 +1019,7 @@ def fit_parameters(
     u_axes = np.arange(k - 1)
     empty = np.zeros(0)
     grid_state = _GridState((), (), np.zeros((0, 2)), *(empty,) * 9)
-    grid_side = _Side(_Evidence.none(layout), np.zeros(0), bp_tol, bp_max_iters)
+    grid_side = _Sweeps(bp_tol, bp_max_iters)
     h_fit = _kept(kept, "bethe_hessian", (k - 1, k - 1))
     h_fit = empty if h_fit is None else h_fit
     fit_unary = _kept(kept, "fit_unary", (k,))
@@ -1053,7 +1053,7 @@ def fit_parameters(
         occam = (_class_log_prior(alpha, u1) + _log_dirichlet_norm(k, alpha) + 0.5 * (k - 1) * math.log(2 * math.pi)
                  - 0.5 * float(np.linalg.slogdet(-h_u)[1])) if alpha > 0 else 0.0
         # 2. couplings: likelihood on the grid for uniform and for learned classes
-        grid_side = _Side(_Evidence.none(layout), np.zeros(0), max(bp_tol, GRID_TOL), bp_max_iters)
+        grid_side = _Sweeps(max(bp_tol, GRID_TOL), bp_max_iters)
         loglik0, loglik1, grid_state = _predictive_grid(
             layout, u1, evidence, seq, grid_prev, key, betas, grid_side)
         n_axis = len(COUPLING_STEPS)

@@ -127,6 +127,7 @@ class CoverageValues:
             cand = np.flatnonzero(inside & ~posterior.observed_mask)
         else:
             cand = grid.check_plots(np.atleast_1d(np.asarray(candidates, dtype=np.int64)), "candidate plot")
+        cand = cand.astype(np.int64)
         if reuse_tol is None:
             reuse_tol = REUSE_TOL if grid.n_plots > LARGE_FIELD_PLOTS else 0.0
         pv = photo_value_runs(posterior, cand, half, outcome_likelihoods=outcome_likelihoods, tol=tol,
@@ -136,7 +137,7 @@ class CoverageValues:
         plots = np.empty((cand.size, width), dtype=np.int64)
         valid = np.empty((cand.size, width), dtype=np.bool_)
         value = np.empty((cand.size, width))
-        _window_rows(pv.expected, pv.source, cand.astype(np.int64), grid.rows, grid.cols, hr, hc,
+        _window_rows(pv.expected, pv.source, cand, grid.rows, grid.cols, hr, hc,
                      np.ascontiguousarray(inside), plots, valid, value)
         # the candidate seen from j: j lies at (dr, dc) from i, so i lies at (-dr, -dc) from j
         dr, dc = np.mgrid[-hr: hr + 1, -hc: hc + 1]
@@ -145,7 +146,7 @@ class CoverageValues:
         side = np.where((dr == 0) & (dc == 0), _SELF, side).astype(np.int8).ravel()
         now = posterior.max_marginals().copy()
         now[~inside | posterior.observed_mask] = 1.0
-        return cls(cand.astype(np.int64), plots, value, valid,
+        return cls(cand, plots, value, valid,
                    np.ascontiguousarray(np.broadcast_to(side, plots.shape)), now, (int(half[0]), int(half[1])))
 
     def updated(self, before: Posterior, after: Posterior, half: tuple[int, int], *,
