@@ -141,10 +141,38 @@ def _update_plot4(r, c, phi, src, dst, sendm, damping):
 
 
 @njit(cache=True, nogil=True)
-def _update(r, c, phi, src, dst, sendm, damping, cav):
-    if phi.shape[2] == 4:
-        return _update_plot4(r, c, phi, src, dst, sendm, damping)
-    return _update_plot(r, c, phi, src, dst, sendm, damping, cav)
+def _sweep_box(phi, src, dst, sendm, damping, r0, r1, c0, c1, forward, tol, cav, moved):
+    """Update every plot of rows ``r0:r1`` x columns ``c0:c1`` once, in row-major order
+    (reversed unless ``forward``); return the largest message change. ``moved`` receives the
+    box (r0, r1, c0, c1) of the plots whose messages changed by more than ``tol``, grown by one
+    plot and not clipped (``moved[1] < 0``: none did).
+
+    Both sweeps of BP (the whole grid, and the wave from a changed plot) run through here. The
+    K = 4 kernel and the general one are called directly from the loop: through a small function
+    that chose between them, an update cost 1.8 times as much (250 against 135 ns a plot, the
+    same floats), as the kernel was then no longer compiled into the loop. Sending the matrices
+    as a tuple of 64 floats (kept in registers) was faster in isolation, but slower in the
+    drawn utilities' small boxes: not kept."""
+    k4 = phi.shape[2] == 4
+    worst = 0.0
+    n_r0, n_r1, n_c0, n_c1 = r1, -1, c1, -1
+    for i in range(r1 - r0):
+        pr = r0 + i if forward else r1 - 1 - i
+        for j in range(c1 - c0):
+            pc = c0 + j if forward else c1 - 1 - j
+            if k4:
+                w = _update_plot4(pr, pc, phi, src, dst, sendm, damping)
+            else:
+                w = _update_plot(pr, pc, phi, src, dst, sendm, damping, cav)
+            if w > worst:
+                worst = w
+            if w > tol:  # some neighbour's incoming message moved: it must resend
+                n_r0 = min(n_r0, pr - 1)
+                n_r1 = max(n_r1, pr + 2)
+                n_c0 = min(n_c0, pc - 1)
+                n_c1 = max(n_c1, pc + 2)
+    moved[0], moved[1], moved[2], moved[3] = n_r0, n_r1, n_c0, n_c1
+    return worst
 
 
 @njit(cache=True, nogil=True)
@@ -158,19 +186,13 @@ def run_loopy_bp(phi, msgs, sendm, tol, max_iters, damping, sequential, residual
     """
     rows, cols, k = phi.shape
     cav = np.empty(2 * k)
+    moved = np.empty(4, dtype=np.int64)
     src = msgs
     for it in range(max_iters):
         if not sequential:
             src = msgs.copy()
-        worst = 0.0
         forward = (it % 2 == 0) or not sequential
-        for t in range(rows * cols):
-            p = t if forward else rows * cols - 1 - t
-            r = p // cols
-            c = p - r * cols
-            w = _update(r, c, phi, src, msgs, sendm, damping, cav)
-            if w > worst:
-                worst = w
+        worst = _sweep_box(phi, src, msgs, sendm, damping, 0, rows, 0, cols, forward, tol, cav, moved)
         residuals[it] = worst
         if worst < tol:
             return it + 1
@@ -210,25 +232,14 @@ def run_from_plot(phi, msgs, sendm, r, c, tol, max_sweeps):
     """
     rows, cols, k = phi.shape
     cav = np.empty(2 * k)
+    moved = np.empty(4, dtype=np.int64)
     b_r0, b_r1, b_c0, b_c1 = r, r + 1, c, c + 1
     for it in range(max_sweeps):
-        n_r0, n_r1, n_c0, n_c1 = rows, -1, cols, -1
-        h = b_c1 - b_c0
-        count = (b_r1 - b_r0) * h
-        for t in range(count):
-            q = t if it % 2 == 0 else count - 1 - t
-            pr = b_r0 + q // h
-            pc = b_c0 + q % h
-            w = _update(pr, pc, phi, msgs, msgs, sendm, 0.0, cav)
-            if w > tol:  # some neighbour's incoming message moved: it must resend
-                n_r0 = min(n_r0, pr - 1)
-                n_r1 = max(n_r1, pr + 2)
-                n_c0 = min(n_c0, pc - 1)
-                n_c1 = max(n_c1, pc + 2)
-        if n_r1 < 0:
+        _sweep_box(phi, msgs, msgs, sendm, 0.0, b_r0, b_r1, b_c0, b_c1, it % 2 == 0, tol, cav, moved)
+        if moved[1] < 0:
             return it + 1
-        b_r0, b_r1 = max(n_r0, 0), min(n_r1, rows)
-        b_c0, b_c1 = max(n_c0, 0), min(n_c1, cols)
+        b_r0, b_r1 = max(moved[0], 0), min(moved[1], rows)
+        b_c0, b_c1 = max(moved[2], 0), min(moved[3], cols)
     return max_sweeps
 
 
