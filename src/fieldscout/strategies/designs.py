@@ -65,6 +65,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import weakref
 from collections import OrderedDict
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -871,6 +872,11 @@ CACHE_SIZE = 256
 
 
 def _model_key(model: PairwiseMRF) -> bytes:
+    """A digest of what the rankings depend on, remembered per model: the model is frozen and
+    its arrays are read-only copies, and on a large field hashing them took ~1 ms a call (about
+    50 calls before take-off)."""
+    if model in _MODEL_KEYS:
+        return _MODEL_KEYS[model]
     h = hashlib.blake2b(digest_size=16)
     g = model.grid
     h.update(np.array([g.rows, g.cols, model.n_classes], dtype=np.int64).tobytes())
@@ -878,7 +884,11 @@ def _model_key(model: PairwiseMRF) -> bytes:
     for a in (model.log_along, model.log_across, model.log_unary):
         h.update(np.ascontiguousarray(a).tobytes())
     h.update(np.packbits(model.mask).tobytes())
-    return h.digest()
+    _MODEL_KEYS[model] = h.digest()
+    return _MODEL_KEYS[model]
+
+
+_MODEL_KEYS: weakref.WeakKeyDictionary[PairwiseMRF, bytes] = weakref.WeakKeyDictionary()
 
 
 #: Mixed into the ranking seed: the ranking fields never coincide with the fields a campaign or
