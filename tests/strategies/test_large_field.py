@@ -161,6 +161,47 @@ def test_drawn_utilities_average_the_predictive():
     np.testing.assert_allclose(again[1], prior.utility(), rtol=1e-9)
 
 
+def test_sets_that_begin_alike_share_their_draws_and_keep_their_floats():
+    from fieldscout.mrf.clamped import MIN_SHARED_PREFIX, _shared_prefixes
+
+    model = fs.mrf.m2(fs.FieldGrid(30, 36))
+    prior = model.posterior()
+    rng = np.random.default_rng(4)
+    order = rng.permutation(model.grid.n_plots)
+    head, rest = order[:150], order[150:]
+    sets = [head[:120], np.concatenate([head[:90], rest[:30]]), rest[40:140], head, head[:MIN_SHARED_PREFIX - 1],
+            np.concatenate([rest[40:110], head[:10]]), np.array([], dtype=np.int64)]
+    groups, starts, shared = _shared_prefixes(sets)
+    # sets 0, 1 and 3 begin with the same 90 plots, 2 and 5 with the same 70; 4 is too short to share
+    as_lists = [sorted(groups[starts[g]:starts[g + 1]].tolist()) for g in range(len(starts) - 1)]
+    assert as_lists == [[0, 1, 3], [2, 5], [4], [6]]
+    assert shared.tolist() == [90, 70, MIN_SHARED_PREFIX - 1, 0]
+    u = rng.random((3, model.grid.n_plots))
+    together = drawn_utilities(prior, sets, u)
+    alone = np.array([drawn_utilities(prior, [s], u)[0] for s in sets])
+    np.testing.assert_array_equal(together, alone)  # the same floats as each set drawn alone
+    assert len(np.unique(together[:, 0])) == len(sets)
+
+
+def test_cheapest_insertion_is_the_first_cheapest_edge():
+    from fieldscout.strategies.coverage import _cheapest_insertion, _edge_cost
+
+    rng = np.random.default_rng(2)
+    for trial in range(60):
+        length = int(rng.integers(1, 30))
+        # stops on a coarse lattice (equal costs happen) or anywhere
+        xy = rng.integers(0, 6, (length, 2)) * 3.0 if trial % 2 else rng.random((length, 2)) * 50
+        x, y = (rng.integers(0, 6, 2) * 3.0) if trial % 2 else rng.random(2) * 50
+        for euclid in (True, False):
+            for has_end in (True, False):
+                if has_end and length < 2:
+                    continue
+                rx, ry = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+                costs = [_edge_cost(rx, ry, length, p, x, y, euclid) for p in range(length - 1 if has_end else length)]
+                best, pos = _cheapest_insertion(rx, ry, length, has_end, x, y, euclid)
+                assert pos == int(np.argmin(costs)) and best == min(costs)
+
+
 def test_drawn_scores_draw_a_set_once(monkeypatch):
     model = fs.mrf.m1(fs.FieldGrid(12, 14))
     D.clear_design_cache()

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._kernels import run_from_plot
+from ._kernels import max_marginal, run_from_plot
 
 
 @njit(cache=True, nogil=True)
@@ -177,58 +177,83 @@ def windows_agree(plot_sig, cand_r, cand_c, rep, half_r, half_c, out):
         out[t] = ok
 
 
+@njit(cache=True, nogil=True)
+def _draw_clamps(lphi, lm, sendm, set_r, set_c, lo, hi, uniforms, f, tol, max_sweeps, belief):
+    """Clamp the plots ``lo:hi`` of the flat set arrays one after the other, each to the class
+    its current beliefs draw with ``uniforms[f, plot]`` (inverse CDF), rerunning BP from it."""
+    cols = lphi.shape[1]
+    k = lphi.shape[2]
+    for m in range(lo, hi):
+        r = set_r[m]
+        c = set_c[m]
+        tot = 0.0
+        for x in range(k):
+            b = lphi[r, c, x] * lm[0, r, c, x] * lm[1, r, c, x] * lm[2, r, c, x] * lm[3, r, c, x]
+            belief[x] = b
+            tot += b
+        if tot <= 0.0:
+            continue
+        u = uniforms[f, r * cols + c] * tot
+        pick = k - 1
+        acc = 0.0
+        for x in range(k):
+            acc += belief[x]
+            if u < acc and belief[x] > 0.0:
+                pick = x
+                break
+        while belief[pick] <= 0.0:  # rounding at the top end: the last allowed class
+            pick -= 1
+        for x in range(k):
+            lphi[r, c, x] = 0.0
+        lphi[r, c, pick] = 1.0
+        run_from_plot(lphi, lm, sendm, r, c, tol, max_sweeps)
+
+
+@njit(cache=True, nogil=True)
+def _utility(lphi, lm, inside):
+    rows, cols, _ = lphi.shape
+    total = 0.0
+    for r in range(rows):
+        for c in range(cols):
+            if inside[r, c]:
+                total += max_marginal(lphi, lm, r, c)
+    return total
+
+
 @njit(cache=True, parallel=True)
-def drawn_utilities(phi, msgs, sendm, inside, set_r, set_c, starts, uniforms, tol, max_sweeps, out):
+def drawn_utilities(phi, msgs, sendm, inside, set_r, set_c, starts, groups, group_starts, shared, uniforms, tol,
+                    max_sweeps, out):
     """``out[s, f]``: the utility (sum over ``inside`` of the max-marginal) after clamping the
     plots of set ``s`` (``set_r/set_c[starts[s]:starts[s + 1]]``) one after the other, each to
     the class its current beliefs draw with the uniform ``uniforms[f, plot]`` (inverse CDF), BP
     rerun from the plot after each clamp (:func:`run_from_plot`, to ``tol``). Every (set, draw)
-    pair starts from ``phi`` and ``msgs``, which are left as they are."""
-    rows, cols, k = phi.shape
-    n_sets = starts.shape[0] - 1
+    pair starts from ``phi`` and ``msgs``, which are left as they are.
+
+    The sets ``groups[group_starts[g]:group_starts[g + 1]]`` begin with the same ``shared[g]``
+    plots: a group's draw clamps them once and each set goes on from a copy of that state,
+    which is the state its own clamps would reach (the same plots, uniforms and order): the
+    same floats as drawing each set alone."""
+    k = phi.shape[2]
+    n_groups = group_starts.shape[0] - 1
     n_draws = uniforms.shape[0]
-    for task in prange(n_sets * n_draws):
-        s = task // n_draws
-        f = task - s * n_draws
-        lphi = phi.copy()
-        lm = msgs.copy()
+    for task in prange(n_groups * n_draws):
+        g = task // n_draws
+        f = task - g * n_draws
         belief = np.empty(k)
-        for m in range(starts[s], starts[s + 1]):
-            r = set_r[m]
-            c = set_c[m]
-            tot = 0.0
-            for x in range(k):
-                b = lphi[r, c, x] * lm[0, r, c, x] * lm[1, r, c, x] * lm[2, r, c, x] * lm[3, r, c, x]
-                belief[x] = b
-                tot += b
-            if tot <= 0.0:
-                continue
-            u = uniforms[f, r * cols + c] * tot
-            pick = k - 1
-            acc = 0.0
-            for x in range(k):
-                acc += belief[x]
-                if u < acc and belief[x] > 0.0:
-                    pick = x
-                    break
-            while belief[pick] <= 0.0:  # rounding at the top end: the last allowed class
-                pick -= 1
-            for x in range(k):
-                lphi[r, c, x] = 0.0
-            lphi[r, c, pick] = 1.0
-            run_from_plot(lphi, lm, sendm, r, c, tol, max_sweeps)
-        total = 0.0
-        for r in range(rows):
-            for c in range(cols):
-                if not inside[r, c]:
-                    continue
-                sm = 0.0
-                mx = 0.0
-                for x in range(k):
-                    b = lphi[r, c, x] * lm[0, r, c, x] * lm[1, r, c, x] * lm[2, r, c, x] * lm[3, r, c, x]
-                    sm += b
-                    if b > mx:
-                        mx = b
-                if sm > 0.0:
-                    total += mx / sm
-        out[s, f] = total
+        first = groups[group_starts[g]]
+        pphi = phi.copy()
+        pm = msgs.copy()
+        _draw_clamps(pphi, pm, sendm, set_r, set_c, starts[first], starts[first] + shared[g], uniforms, f, tol,
+                     max_sweeps, belief)
+        last = group_starts[g + 1] - 1
+        for i in range(group_starts[g], last + 1):
+            s = groups[i]
+            if i < last:
+                lphi = pphi.copy()
+                lm = pm.copy()
+            else:  # the last set goes on from the shared state itself
+                lphi = pphi
+                lm = pm
+            _draw_clamps(lphi, lm, sendm, set_r, set_c, starts[s] + shared[g], starts[s + 1], uniforms, f, tol,
+                         max_sweeps, belief)
+            out[s, f] = _utility(lphi, lm, inside)

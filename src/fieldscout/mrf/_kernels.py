@@ -202,23 +202,28 @@ def run_loopy_bp(phi, msgs, sendm, tol, max_iters, damping, sequential, residual
 @njit(cache=True, nogil=True)
 def _disk_utility(phi, msgs, r0, c0, disk_dr, disk_dc):
     """Sum over the disk around (r0, c0) of the max-marginal; plots off the array are skipped."""
-    rows, cols, k = phi.shape
+    rows, cols, _ = phi.shape
     total = 0.0
     for t in range(disk_dr.shape[0]):
         r = r0 + disk_dr[t]
         c = c0 + disk_dc[t]
         if r < 0 or r >= rows or c < 0 or c >= cols:
             continue
-        s = 0.0
-        m = 0.0
-        for x in range(k):
-            b = phi[r, c, x] * msgs[0, r, c, x] * msgs[1, r, c, x] * msgs[2, r, c, x] * msgs[3, r, c, x]
-            s += b
-            if b > m:
-                m = b
-        if s > 0.0:
-            total += m / s
+        total += max_marginal(phi, msgs, r, c)
     return total
+
+
+@njit(cache=True, nogil=True)
+def max_marginal(phi, msgs, r, c):
+    """Plot (r, c)'s largest belief, normalised (0 where every class has lost all weight)."""
+    s = 0.0
+    m = 0.0
+    for x in range(phi.shape[2]):
+        b = phi[r, c, x] * msgs[0, r, c, x] * msgs[1, r, c, x] * msgs[2, r, c, x] * msgs[3, r, c, x]
+        s += b
+        if b > m:
+            m = b
+    return m / s if s > 0.0 else 0.0
 
 
 @njit(cache=True, nogil=True)

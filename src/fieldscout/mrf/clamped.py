@@ -215,9 +215,41 @@ def drawn_utilities(
     r, c = np.divmod(flat, grid.cols)
     out = np.zeros((len(sets), u.shape[0]))
     if len(sets) and u.shape[0]:
+        groups, group_starts, shared = _shared_prefixes(sets)
         _clamped_kernels.drawn_utilities(
             np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
             _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across),
             np.ascontiguousarray(posterior.model.mask.reshape(grid.shape)), r.astype(np.int64), c.astype(np.int64),
-            starts, u, float(tol), int(max_sweeps), out)
+            starts, groups, group_starts, shared, u, float(tol), int(max_sweeps), out)
     return out
+
+
+#: Sets that begin with at least this many of the same plots, in the same order, share those
+#: clamps in :func:`drawn_utilities` (below it a copy of the field's messages costs more).
+MIN_SHARED_PREFIX = 64
+
+
+def _shared_prefixes(sets: Sequence[NDArray[np.int64]]) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                                                  NDArray[np.int64]]:
+    """Groups of sets that begin alike: each set joins the first group whose common beginning
+    with it stays at least :data:`MIN_SHARED_PREFIX` plots long (else it starts its own). Returns
+    the sets by group (``groups[group_starts[g]:group_starts[g + 1]]``) and each group's shared
+    length."""
+    members: list[list[int]] = []
+    shared: list[int] = []
+    for i, p in enumerate(sets):
+        for g, group in enumerate(members):
+            head = sets[group[0]]
+            m = min(shared[g], p.size)
+            same = int(np.argmin(head[:m] == p[:m])) if m and not np.all(head[:m] == p[:m]) else m
+            if same >= MIN_SHARED_PREFIX:
+                group.append(i)
+                shared[g] = same
+                break
+        else:
+            members.append([i])
+            shared.append(p.size)
+    group_starts = np.zeros(len(members) + 1, dtype=np.int64)
+    group_starts[1:] = np.cumsum([len(g) for g in members])
+    return (np.array([i for g in members for i in g], dtype=np.int64), group_starts,
+            np.array(shared, dtype=np.int64))

@@ -340,11 +340,19 @@ def _edge_cost(route_x, route_y, length, p, x, y, euclid):
 
 @njit(cache=True)
 def _cheapest_insertion(route_x, route_y, length, has_end, x, y, euclid):
+    """:func:`_edge_cost` at every gap, the cheapest (the first on ties); each stop's distance
+    to (x, y) is taken once, for the two edges that share it (the same floats)."""
     n_gaps = length - 1 if has_end else length
     best = 1e300
     pos = -1
+    to_a = _dist(route_x[0], route_y[0], x, y, euclid) if length > 0 else 0.0
     for p in range(n_gaps):
-        ins = _edge_cost(route_x, route_y, length, p, x, y, euclid)
+        if p + 1 < length:
+            to_b = _dist(x, y, route_x[p + 1], route_y[p + 1], euclid)
+            ins = to_a + to_b - _dist(route_x[p], route_y[p], route_x[p + 1], route_y[p + 1], euclid)
+            to_a = to_b
+        else:
+            ins = to_a
         if ins < best:
             best = ins
             pos = p

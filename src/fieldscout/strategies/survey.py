@@ -370,11 +370,19 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             plans = list(pool.map(plan, jobs))
     else:
         plans = [plan(job) for job in jobs]
+    # a large field's options are scored by drawing their photos one after the other; the order
+    # does not change what a set's draws estimate, so the photos of a design go first, in the
+    # design's order: the options built on one design then begin alike and share those draws
+    # (mrf.clamped.drawn_utilities)
+    drawn_sets = [o[4] for o in options]
     for (share, design_name, committed, objective, weight), route in zip(jobs, plans, strict=True):
         # the committed photos are flown in the plan's order; keep those the plan kept
         in_design = set(committed)
         kept = tuple(p for p in route.plots if p in in_design)
         options.append((share, design_name, objective, kept, route.plots, weight))
+        in_plan = set(route.plots)
+        drawn_sets.append(tuple(p for p in committed if p in in_plan) + tuple(p for p in route.plots
+                                                                              if p not in in_design))
     for o in options:
         assert route_budget(grid, cm, start, o[4], launch) <= budget + 1e-6
     shares_of = [o[0] for o in options]
@@ -389,7 +397,7 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             eligible = [e and (s >= 1.0 or both[i, 1].mean() >= design_edge - 1e-9)
                         for i, (e, s) in enumerate(zip(eligible, shares_of, strict=True))]
     else:  # a large field: the options' photos drawn from the prior (designs.drawn_scores)
-        per_field = _drawn_portfolio(model, [o[4] for o in options], shares_of, ranking_draws(grid.n_plots, samples),
+        per_field = _drawn_portfolio(model, drawn_sets, shares_of, ranking_draws(grid.n_plots, samples),
                                      beat_design_by)
         eligible = _clear_of_design(per_field, shares_of, beat_design_by)
     means = per_field.mean(axis=1)
