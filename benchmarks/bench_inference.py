@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 import fieldscout as fs
+from fieldscout import quality
 from fieldscout.quality import update_expected_gain
 
 
@@ -44,7 +45,8 @@ def paper_field(name: str) -> None:
         obs = observations(grid, truth, 20, seed=f)
         lbp.append(median_ms(lambda obs=obs: model.posterior(obs, tol=1e-6), 30))
         post = model.posterior(obs)
-        gain.append(median_ms(lambda post=post: fs.expected_gain(post), 7))
+        # whole maps are remembered per beliefs (quality._WHOLE_MAPS): time the computation, not the lookup
+        gain.append(median_ms(lambda post=post: (quality._WHOLE_MAPS.clear(), fs.expected_gain(post)), 7))
         windowed = fs.expected_gain(post)
         full = fs.expected_gain(post, window_half=max(grid.shape), tol=1e-7, max_sweeps=400)
         err.append(float(np.nanmax(np.abs(windowed - full))))
