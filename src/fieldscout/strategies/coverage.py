@@ -300,7 +300,11 @@ def _plot_value(m, best, sectors):
 
 
 @njit(cache=True)
-def _gain(t, plots, value, valid, side, now, best, sectors, scratch, weight):
+def _gain(t, plots, value, valid, side, now, best, sectors, weight):
+    """What photo t adds to the objective: per plot of its window where it beats the best
+    informant on its side, the plot's :func:`_plot_value` after minus before, weighted. Both
+    values are computed here from ``best`` as :func:`_plot_value` does (the same floats, in the
+    same order) without copying the informants: this is the plans' innermost loop."""
     g = 0.0
     for q in range(plots.shape[1]):
         if not valid[t, q]:
@@ -310,11 +314,39 @@ def _gain(t, plots, value, valid, side, now, best, sectors, scratch, weight):
         a = value[t, q]
         if a <= best[j, s]:
             continue
-        for u in range(5):
-            scratch[u] = best[j, u]
-        before = _plot_value(now[j], scratch, sectors)
-        scratch[s] = a
-        g += weight[j] * (_plot_value(now[j], scratch, sectors) - before)
+        m = now[j]
+        own = best[j, _SELF]
+        if own >= 1.0 or (sectors and m >= 1.0):  # known: 1 before and after
+            continue
+        own_after = a if s == _SELF else own
+        if not sectors:
+            # the largest informant or the plot's own value; raising side s to a (above its old
+            # best) makes it the larger of the old value and a
+            before = m
+            for u in range(5):
+                if best[j, u] > before:
+                    before = best[j, u]
+            after = 1.0 if own_after >= 1.0 else max(before, a)
+        else:
+            keep = 1.0
+            keep_after = 1.0
+            for u in range(4):
+                b = best[j, u]
+                if b > m:
+                    keep *= 1.0 - (b - m) / (1.0 - m)
+                b = a if u == s else b
+                if b > m:
+                    keep_after *= 1.0 - (b - m) / (1.0 - m)
+            before = 1.0 - (1.0 - m) * keep
+            if own > before:  # a noisy photo of j itself
+                before = own
+            if own_after >= 1.0:
+                after = 1.0
+            else:
+                after = 1.0 - (1.0 - m) * keep_after
+                if own_after > after:
+                    after = own_after
+        g += weight[j] * (after - before)
     return g
 
 
@@ -412,14 +444,13 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
     of the rescan; with thousands of free photos (the paper's model on a large field) most
     rescans are never needed."""
     n = xy.shape[0]
-    scratch = np.empty(5)
     total = 0.0
     gain = np.empty(n)
     ins = np.empty(n)
     pos = np.empty(n, dtype=np.int64)
     for t in range(n):
         if not chosen[t]:
-            gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch, weight)
+            gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, weight)
             ins[t], pos[t] = _cheapest_insertion(route_x, route_y, length, has_end, xy[t, 0], xy[t, 1], euclid)
     stale = np.zeros(n, dtype=np.bool_)
     # the choice of the next photo is made in the same pass that updates the candidates (each
@@ -471,7 +502,7 @@ def _greedy(route_x, route_y, route_id, length, has_end, chosen, best, now, plot
             if chosen[t]:
                 continue
             if abs(cand_r[t] - new_r) <= reach_r and abs(cand_c[t] - new_c) <= reach_c:
-                gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, scratch, weight)
+                gain[t] = _gain(t, plots, value, valid, side, now, best, sectors, weight)
             x = xy[t, 0]
             y = xy[t, 1]
             rescanned = False
