@@ -1,6 +1,8 @@
 """The survey on a large field: windows shared, candidates thinned, designs ranked without sampled
 fields, and a whole mission within its budget (no timing here: see benchmarks/bench_large_field.py)."""
 
+import dataclasses
+
 import numba
 import numpy as np
 import pytest
@@ -200,6 +202,28 @@ def test_cheapest_insertion_is_the_first_cheapest_edge():
                 costs = [_edge_cost(rx, ry, length, p, x, y, euclid) for p in range(length - 1 if has_end else length)]
                 best, pos = _cheapest_insertion(rx, ry, length, has_end, x, y, euclid)
                 assert pos == int(np.argmin(costs)) and best == min(costs)
+
+
+def test_designs_ranked_together_are_those_ranked_alone(big, monkeypatch):
+    from fieldscout.mrf import clamped
+
+    cm = paper_cost_model()
+    missions = [(1500.0, 0, 0, 4000), (1050.0, 0, 0, 4000), (1500.0, 7260, 7260, 4000)]
+    D.clear_design_cache()
+    alone = [D.best_design(big, cm, *m, samples=4) for m in missions]
+    D.clear_design_cache()
+    groups = []
+    real = clamped._shared_prefixes
+    monkeypatch.setattr(clamped, "_shared_prefixes", lambda sets: groups.append(real(sets)) or groups[-1])
+    together = D.best_designs(big, cm, missions, samples=4)
+    # the same designs and scores, to the bit (realised CES: nan on a large field, never equal to itself)
+    assert [dataclasses.replace(c, realised_ces=0.0) for c in together] == [
+        dataclasses.replace(c, realised_ces=0.0) for c in alone]
+    assert all(np.isnan(c.realised_ces) for c in together)
+    assert len(groups) == 1  # every finalist drawn in one pass
+    # the 1050 m designs begin as the 1500 m ones from the same start: they share those draws
+    assert np.diff(groups[0][1]).max() >= 2
+    D.clear_design_cache()
 
 
 def test_drawn_scores_draw_a_set_once(monkeypatch):

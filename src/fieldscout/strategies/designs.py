@@ -96,6 +96,7 @@ __all__ = [
     "ChosenDesign",
     "Design",
     "best_design",
+    "best_designs",
     "candidate_designs",
     "clear_design_cache",
     "densest_whole",
@@ -1177,6 +1178,65 @@ def best_design(
     --------
     fit_to_budget, candidate_designs, densest_whole
     """
+    return best_designs(model, cost_model, [(budget, start, launch, max_observations)], samples=samples, seed=seed,
+                        rule=rule, screen_samples=screen_samples, screen_tol=screen_tol, keep=keep,
+                        screen_by=screen_by)[0]
+
+
+def best_designs(
+    model: PairwiseMRF,
+    cost_model: CostModel,
+    missions: Sequence[tuple[float, int, int, int]],
+    **options: Any,
+) -> list[ChosenDesign]:
+    """:func:`best_design` (with its keyword ``options``) for each ``(budget, start, launch,
+    max_observations)`` of ``missions``: the same designs (bit for bit, and cached alike), with
+    the finalists of every ranking scored together. On a large field their photos are then drawn
+    in one pass of :func:`drawn_scores`, where a smaller budget's design that begins as a larger
+    budget's (the same lattice, cut shorter) shares its draws: the survey ranks designs for its whole budget
+    and for part of it before take-off."""
+    rankings = [_ranking(model, cost_model, *m, **options) for m in missions]
+    pending = [r for r in rankings if isinstance(r, _Finalists)]
+    scores = _score_sets(model, [f.plots for r in pending for _, _, f in r.finalists], pending[0]) if pending else []
+    out: list[ChosenDesign] = []
+    for r in rankings:
+        if isinstance(r, _Finalists):
+            out.append(_chosen(r, scores[: len(r.finalists)], cost_model))
+            scores = scores[len(r.finalists):]
+        else:
+            out.append(r)
+    return out
+
+
+@dataclass(frozen=True)
+class _Finalists:
+    """A ranking's designs left to score: its cache key, budget and what the scores need."""
+
+    key: tuple
+    budget: float
+    finalists: list[tuple[Design, Order, _Flight]]
+    n_pruned: int
+    n_fields: int
+    fields: NDArray[np.int8] | None  # None: drawn scores (a large field)
+    seed: int
+    rule: str
+
+
+def _score_sets(model: PairwiseMRF, plot_sets: Sequence[NDArray[np.int64]], how: _Finalists,
+                ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """Expected and realised CES per set, on the ranking's fields (realised: nan when drawn)."""
+    if how.fields is not None:
+        return [_scores(model, p, how.fields) for p in plot_sets]
+    exp = drawn_scores(model, plot_sets, how.n_fields, how.seed)
+    return [(e, np.full(how.n_fields, np.nan)) for e in exp]
+
+
+def _ranking(model: PairwiseMRF, cost_model: CostModel, budget: float, start: int, launch: int,
+             max_observations: int, *, samples: int = 16, seed: int = 0, rule: str = "best",
+             screen_samples: int = 2, screen_tol: float = 0.1, keep: int = 16,
+             screen_by: str = "coverage") -> ChosenDesign | _Finalists:
+    """One ranking of :func:`best_design` up to its finalists (or its answer, when cached or
+    when the rule leaves nothing to rank)."""
     if rule not in RULES:
         raise InputError(f"unknown design rule {rule!r}; choose from {', '.join(RULES)}")
     grid = model.grid
@@ -1200,17 +1260,12 @@ def best_design(
     drawn = n > DRAWN_ABOVE_PLOTS
     fields = None if drawn else _sampled_fields(model, mkey, n_fields, int(seed))
 
-    def score(plot_sets: Sequence[NDArray[np.int64]]) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
-        if fields is not None:
-            return [_scores(model, p, fields) for p in plot_sets]
-        exp = drawn_scores(model, plot_sets, n_fields, int(seed))
-        return [(e, np.full(n_fields, np.nan)) for e in exp]
-
     if rule == "densest-whole":
         name, plots = densest_whole(model, cost_model, budget, start, launch, max_observations)
         arr = np.asarray(plots, dtype=np.int64)
         flight = _fly(arr, grid, cost_model, budget, start, launch, max_observations, fill=False)
-        expected, realised = score([arr])[0]
+        how = _Finalists(key, budget, [], 1, n_fields, fields, int(seed), rule)
+        expected, realised = _score_sets(model, [arr], how)[0]
         params = _today(grid, model.mask, name).params
         chosen = ChosenDesign(name, params, "serpentine", tuple(plots), flight.budget_used, float(expected.mean()),
                               _se(expected), float(realised.mean()), n_fields, rule, 1, 1)
@@ -1246,7 +1301,13 @@ def best_design(
         finalists = [pruned[i] for i in np.sort(best_first)]
         log.info("screened %d designs (%s); scoring the best %d on %d fields",
                  len(pruned), screen_by, len(finalists), n_fields)
-    scores = score([f.plots for _, _, f in finalists])
+    return _Finalists(key, budget, finalists, len(pruned), n_fields, fields, int(seed), rule)
+
+
+def _chosen(r: _Finalists, scores: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
+            cost_model: CostModel) -> ChosenDesign:
+    """The finalist of best expected CES (then smaller budget use, then catalogue order)."""
+    finalists = r.finalists
     means = np.array([e.mean() for e, _ in scores])
     used = np.array([f.budget_used for _, _, f in finalists])
     rank = np.lexsort((np.arange(len(finalists)), used, -means))  # CES, then budget, then catalogue
@@ -1254,11 +1315,11 @@ def best_design(
     runners = tuple((finalists[i][0].name, finalists[i][1], float(means[i])) for i in rank[1:5])
     expected, realised = scores[rank[0]]
     chosen = ChosenDesign(d.name, d.params, o, tuple(f.plots.tolist()), f.budget_used, float(expected.mean()),
-                          _se(expected), float(realised.mean()), n_fields, rule, len(pruned), len(finalists),
+                          _se(expected), float(realised.mean()), r.n_fields, r.rule, r.n_pruned, len(finalists),
                           runners)
-    log.info("best design for %.6g %s: %s (%s), %d photos, expected CES %.3f +- %.3f", budget,
+    log.info("best design for %.6g %s: %s (%s), %d photos, expected CES %.3f +- %.3f", r.budget,
              cost_model.budget_unit, d.name, o, chosen.photos, chosen.expected_ces, chosen.ces_se)
-    return _remember(key, chosen)
+    return _remember(r.key, chosen)
 
 
 _Catalogue = tuple[list[Design], NDArray[np.int64], NDArray[np.int64], tuple[NDArray[np.int64], NDArray[np.int64]]]

@@ -72,6 +72,7 @@ from .designs import (
     _model_key,
     _sampled_fields,
     best_design,
+    best_designs,
     drawn_scores,
     expected_scores,
     prior_posterior,
@@ -334,14 +335,16 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     if large:  # the mission's prior beliefs are the ranking's starting point: no second BP run
         prior_posterior(model, mkey, known=view.posterior)
     fields = None if large else _sampled_fields(model, mkey, samples, 0)
-    designs: list[tuple[float, str | None, tuple[int, ...]]] = []
-    for share in sorted(set(shares), reverse=True):
-        if share > 0:
-            part_slots = slots if share >= 1.0 or cm.budget_per_observation > 0 else max(1, int(slots * share))
-            chosen = best_design(model, cm, budget * share, start, launch, part_slots, samples=samples)
-            designs.append((share, chosen.name, tuple(chosen.plots)))
-        else:
-            designs.append((share, None, ()))
+    by_share = sorted(set(shares), reverse=True)
+    with_design = [share for share in by_share if share > 0]
+    # ranked together: on a large field a part budget's design often begins as the whole
+    # budget's (the same lattice, cut shorter), and then shares its draws
+    chosen_designs = best_designs(model, cm, [(budget * share, start, launch,
+                                       slots if share >= 1.0 or cm.budget_per_observation > 0
+                                       else max(1, int(slots * share))) for share in with_design], samples=samples)
+    designs: list[tuple[float, str | None, tuple[int, ...]]] = [
+        (share, chosen.name, tuple(chosen.plots)) for share, chosen in zip(with_design, chosen_designs, strict=True)]
+    designs += [(share, None, ()) for share in by_share if share <= 0]
     values: CoverageValues | None = None
     options: list[tuple[float, str | None, str | None, tuple[int, ...], tuple[int, ...], float]] = []
     jobs: list[tuple[float, str | None, tuple[int, ...], str, float]] = []
