@@ -1193,8 +1193,8 @@ def best_designs(
     max_observations)`` of ``missions``: the same designs (bit for bit, and cached alike), with
     the finalists of every ranking scored together. On a large field their photos are then drawn
     in one pass of :func:`drawn_scores`, where a smaller budget's design that begins as a larger
-    budget's (the same lattice, cut shorter) shares its draws: the survey ranks designs for its whole budget
-    and for part of it before take-off."""
+    budget's (the same lattice, cut shorter) shares its draws: the survey ranks designs for its
+    whole budget and for part of it before take-off."""
     rankings = [_ranking(model, cost_model, *m, **options) for m in missions]
     pending = [r for r in rankings if isinstance(r, _Finalists)]
     scores = _score_sets(model, [f.plots for r in pending for _, _, f in r.finalists], pending[0]) if pending else []
