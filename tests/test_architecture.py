@@ -10,7 +10,7 @@ import fieldscout
 PACKAGE = Path(fieldscout.__file__).parent
 
 #: Modules any room may use.
-BASE = {"errors", "validation", "_io", "_numba_cache"}
+BASE = {"errors", "validation", "_io", "_numba_cache", "_threads"}
 #: Room -> the rooms it may import (besides BASE). Lowest rooms first.
 ALLOWED = {
     "grid": set(),

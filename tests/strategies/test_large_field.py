@@ -253,13 +253,8 @@ def test_the_survey_plans_the_same_on_one_thread_or_two(monkeypatch):
     model = fs.mrf.m1(fs.FieldGrid(60, 60))
     truth = model.sample(1, seed=2, sweeps=20)[0]
     pools = []
-
-    class CountedPool(survey.ThreadPoolExecutor):
-        def __init__(self, workers):
-            pools.append(workers)
-            super().__init__(workers)
-
-    monkeypatch.setattr(survey, "ThreadPoolExecutor", CountedPool)
+    real_pool = survey.shared_pool
+    monkeypatch.setattr(survey, "shared_pool", lambda workers: pools.append(workers) or real_pool(workers))
     threads = numba.get_num_threads()
     flights = []
     try:

@@ -29,7 +29,6 @@ import functools
 import logging
 import math
 from collections.abc import Callable, Mapping
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -37,6 +36,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._threads import shared_pool
 from ..errors import InputError
 from ..grid import FieldGrid
 from . import _fitting_kernels, _kernels
@@ -495,8 +495,7 @@ class _Bethe:
             # numba may use
             threads = min(numba.get_num_threads(), za.size)
             if threads > 1:
-                with ThreadPoolExecutor(threads) as pool:
-                    done = list(pool.map(lambda j: column(za, grad, j), range(za.size)))
+                done = list(shared_pool(threads).map(lambda j: column(za, grad, j), range(za.size)))
             else:
                 done = [column(za, grad, j) for j in range(za.size)]
             for _, (free, clamped) in done:
@@ -716,8 +715,7 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
     # campaign's workers, where this runs in order)
     threads = min(numba.get_num_threads(), g_count)
     if threads > 1:
-        with ThreadPoolExecutor(threads) as pool:
-            counts = list(pool.map(point, range(g_count)))
+        counts = list(shared_pool(threads).map(point, range(g_count)))
     else:
         counts = [point(g) for g in range(g_count)]
     for count in counts:

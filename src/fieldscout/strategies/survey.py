@@ -42,7 +42,6 @@ from __future__ import annotations
 import hashlib
 import logging
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -50,6 +49,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from .._threads import shared_pool
 from ..errors import InputError
 from ..grid import FieldGrid
 from ..mrf.belief_propagation import Posterior
@@ -369,8 +369,7 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     # takes ~0.1 s, they share the cores numba may use (one in a campaign's workers)
     threads = min(numba.get_num_threads(), len(jobs)) if large else 1
     if threads > 1:
-        with ThreadPoolExecutor(threads) as pool:
-            plans = list(pool.map(plan, jobs))
+        plans = list(shared_pool(threads).map(plan, jobs))
     else:
         plans = [plan(job) for job in jobs]
     # a large field's options are scored by drawing their photos one after the other; the order
