@@ -214,7 +214,7 @@ def test_designs_ranked_together_are_those_ranked_alone(big, monkeypatch):
     D.clear_design_cache()
     groups = []
     real = clamped._shared_prefixes
-    monkeypatch.setattr(clamped, "_shared_prefixes", lambda sets: groups.append(real(sets)) or groups[-1])
+    monkeypatch.setattr(clamped, "_shared_prefixes", lambda sets, **kw: groups.append(real(sets, **kw)) or groups[-1])
     together = D.best_designs(big, cm, missions, samples=4)
     # the same designs and scores, to the bit (realised CES: nan on a large field, never equal to itself)
     assert [dataclasses.replace(c, realised_ces=0.0) for c in together] == [
@@ -222,7 +222,11 @@ def test_designs_ranked_together_are_those_ranked_alone(big, monkeypatch):
     assert all(np.isnan(c.realised_ces) for c in together)
     assert len(groups) == 1  # every finalist drawn in one pass
     # the 1050 m designs begin as the 1500 m ones from the same start: they share those draws
-    assert np.diff(groups[0][1]).max() >= 2
+    members, starts = groups[0][0], groups[0][1]
+    first = alone[0].scored  # the 1500 m ranking's finalists come first, then the 1050 m ones
+    mixed = [g for g in range(len(starts) - 1) if {i < first for i in members[starts[g]:starts[g + 1]]} == {
+        True, False}]
+    assert mixed
     D.clear_design_cache()
 
 
@@ -253,8 +257,9 @@ def test_the_survey_plans_the_same_on_one_thread_or_two(monkeypatch):
     model = fs.mrf.m1(fs.FieldGrid(60, 60))
     truth = model.sample(1, seed=2, sweeps=20)[0]
     pools = []
-    real_pool = survey.shared_pool
-    monkeypatch.setattr(survey, "shared_pool", lambda workers: pools.append(workers) or real_pool(workers))
+    real_map = survey.map_on_threads
+    monkeypatch.setattr(survey, "map_on_threads", lambda fn, items, threads: pools.append(threads) or real_map(
+        fn, items, threads))
     threads = numba.get_num_threads()
     flights = []
     try:
@@ -266,7 +271,7 @@ def test_the_survey_plans_the_same_on_one_thread_or_two(monkeypatch):
             flights.append((res.path, res.summary["ces"], take_off))
     finally:
         numba.set_num_threads(threads)
-    assert set(pools) == {2}  # one thread: no pool; two: the portfolio's plans on two
+    assert pools[-2:] == [1, 2]  # one thread: the plans in order; two: the portfolio's plans on two
     assert flights[0] == flights[1]
     assert len(flights[0][2].candidates) == 9  # the design alone, and 8 plans
 

@@ -158,6 +158,35 @@ def _energy_plan(model, **options):
                          **options)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.booleans())
+def test_a_photos_gain_is_its_plots_values_after_minus_before(seed, sectors):
+    # the plans' gain computes each plot's value in place: the same floats as _plot_value of
+    # the informants before and after the photo, summed in the same order
+    from fieldscout.strategies import coverage as C
+
+    rng = np.random.default_rng(seed)
+    n, q = 12, 9
+    plots = rng.integers(0, n, (1, q))
+    side = rng.integers(0, 5, (1, q))
+    value = np.where(rng.random((1, q)) < 0.15, 1.0, rng.random((1, q)))
+    valid = rng.random((1, q)) < 0.9
+    now = np.where(rng.random(n) < 0.1, 1.0, rng.random(n))
+    best = np.where(rng.random((n, 5)) < 0.5, 0.0, rng.random((n, 5)))
+    best[rng.random(n) < 0.1, 4] = 1.0  # plots seen themselves
+    weight = rng.random(n) * 2
+    expected = 0.0
+    for k in range(q):
+        j, sd, a = plots[0, k], side[0, k], value[0, k]
+        if not valid[0, k] or a <= best[j, sd]:
+            continue
+        before = C._plot_value(now[j], best[j].copy(), sectors)
+        after_best = best[j].copy()
+        after_best[sd] = a
+        expected += weight[j] * (C._plot_value(now[j], after_best, sectors) - before)
+    assert C._gain(0, plots, value, valid, side, now, best, sectors, weight) == expected
+
+
 def test_the_plan_uses_the_budget(field):
     model, _ = field
     g = model.grid

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+# numba's cache of a kernel here holds the code of the kernels it calls from _kernels.py, and is
+# renewed only when this file changes: edit it (this comment will do) when those change
 from ._kernels import max_marginal, run_from_plot
 
 

@@ -149,10 +149,8 @@ def _sweep_box(phi, src, dst, sendm, damping, r0, r1, c0, c1, forward, tol, cav,
 
     Both sweeps of BP (the whole grid, and the wave from a changed plot) run through here. The
     K = 4 kernel and the general one are called directly from the loop: through a small function
-    that chose between them, an update cost 1.8 times as much (250 against 135 ns a plot, the
-    same floats), as the kernel was then no longer compiled into the loop. Sending the matrices
-    as a tuple of 64 floats (kept in registers) was faster in isolation, but slower in the
-    drawn utilities' small boxes: not kept."""
+    that chose between them, an update cost 1.8 times as much, as the kernel was then no longer
+    compiled into the loop."""
     k4 = phi.shape[2] == 4
     worst = 0.0
     n_r0, n_r1, n_c0, n_c1 = r1, -1, c1, -1

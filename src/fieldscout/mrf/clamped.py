@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -216,6 +217,10 @@ def drawn_utilities(
     out = np.zeros((len(sets), u.shape[0]))
     if len(sets) and u.shape[0]:
         groups, group_starts, shared = _shared_prefixes(sets)
+        if (group_starts.size - 1) * u.shape[0] < numba.get_num_threads():
+            # a group's sets run one after the other in one task: with fewer tasks than threads
+            # that would leave threads idle, so each set runs alone (the same floats either way)
+            groups, group_starts, shared = _shared_prefixes(sets, min_shared=None)
         _clamped_kernels.drawn_utilities(
             np.ascontiguousarray(posterior.evidence), np.ascontiguousarray(posterior.messages),
             _kernels.send_matrices(posterior.model.psi_along, posterior.model.psi_across),
@@ -225,27 +230,37 @@ def drawn_utilities(
 
 
 #: Sets that begin with at least this many of the same plots, in the same order, share those
-#: clamps in :func:`drawn_utilities` (below it a copy of the field's messages costs more).
+#: clamps in :func:`drawn_utilities`: the plots a group shares are clamped once per draw, but its
+#: sets then run one after the other, so a short shared beginning is not worth the parallelism.
 MIN_SHARED_PREFIX = 64
 
 
-def _shared_prefixes(sets: Sequence[NDArray[np.int64]]) -> tuple[NDArray[np.int64], NDArray[np.int64],
-                                                                  NDArray[np.int64]]:
-    """Groups of sets that begin alike: each set joins the first group whose common beginning
-    with it stays at least :data:`MIN_SHARED_PREFIX` plots long (else it starts its own). Returns
-    the sets by group (``groups[group_starts[g]:group_starts[g + 1]]``) and each group's shared
-    length."""
+def _common_start(a: NDArray[np.int64], b: NDArray[np.int64], limit: int) -> int:
+    """How many of the first ``limit`` plots of ``a`` and ``b`` agree, position by position."""
+    m = min(limit, a.size, b.size)
+    differ = a[:m] != b[:m]
+    return int(differ.argmax()) if differ.any() else m
+
+
+def _shared_prefixes(sets: Sequence[NDArray[np.int64]], min_shared: int | None = MIN_SHARED_PREFIX,
+                     ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Groups of sets that begin alike. Each set joins the group it shares the longest beginning
+    with, if that is at least ``min_shared`` plots and does not shorten what the group's sets
+    share already (a lone set's whole length does not count); else it starts a group of its own
+    (``min_shared=None``: every set alone). Returns the sets by group
+    (``groups[group_starts[g]:group_starts[g + 1]]``) and each group's shared length."""
     members: list[list[int]] = []
     shared: list[int] = []
     for i, p in enumerate(sets):
-        for g, group in enumerate(members):
-            head = sets[group[0]]
-            m = min(shared[g], p.size)
-            same = int(np.argmin(head[:m] == p[:m])) if m and not np.all(head[:m] == p[:m]) else m
-            if same >= MIN_SHARED_PREFIX:
-                group.append(i)
-                shared[g] = same
-                break
+        best, best_len = -1, -1
+        if min_shared is not None:
+            for g, group in enumerate(members):
+                same = _common_start(sets[group[0]], p, shared[g])
+                if same >= min_shared and (len(group) == 1 or same >= shared[g]) and same > best_len:
+                    best, best_len = g, same
+        if best >= 0:
+            members[best].append(i)
+            shared[best] = best_len
         else:
             members.append([i])
             shared.append(p.size)

@@ -36,7 +36,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._threads import shared_pool
+from .._threads import map_on_threads
 from ..errors import InputError
 from ..grid import FieldGrid
 from . import _fitting_kernels, _kernels
@@ -493,11 +493,8 @@ class _Bethe:
                 return hessian
             # forward differences; the kernels release the GIL, so the columns share the threads
             # numba may use
-            threads = min(numba.get_num_threads(), za.size)
-            if threads > 1:
-                done = list(shared_pool(threads).map(lambda j: column(za, grad, j), range(za.size)))
-            else:
-                done = [column(za, grad, j) for j in range(za.size)]
+            done = map_on_threads(lambda j: column(za, grad, j), range(za.size),
+                                  min(numba.get_num_threads(), za.size))
             for _, (free, clamped) in done:
                 for mine, theirs in ((self.free, free), (self.clamped, clamped)):
                     mine.sweeps += theirs.sweeps
@@ -713,11 +710,7 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
 
     # the kernels release the GIL: the points share the threads numba may use (one in a
     # campaign's workers, where this runs in order)
-    threads = min(numba.get_num_threads(), g_count)
-    if threads > 1:
-        counts = list(shared_pool(threads).map(point, range(g_count)))
-    else:
-        counts = [point(g) for g in range(g_count)]
+    counts = map_on_threads(point, range(g_count), min(numba.get_num_threads(), g_count))
     for count in counts:
         side.sweeps += count.sweeps
         side.converged = side.converged and count.converged

@@ -874,10 +874,11 @@ CACHE_SIZE = 256
 
 def _model_key(model: PairwiseMRF) -> bytes:
     """A digest of what the rankings depend on, remembered per model: the model is frozen and
-    its arrays are read-only copies, and on a large field hashing them took ~1 ms a call (about
-    50 calls before take-off)."""
-    if model in _MODEL_KEYS:
-        return _MODEL_KEYS[model]
+    its arrays are read-only copies, and on 333 x 333 hashing them took ~10 ms a call (dozens
+    of calls before take-off)."""
+    known = _MODEL_KEYS.get(model)
+    if known is not None:
+        return known
     h = hashlib.blake2b(digest_size=16)
     g = model.grid
     h.update(np.array([g.rows, g.cols, model.n_classes], dtype=np.int64).tobytes())
@@ -1190,25 +1191,48 @@ def best_designs(
     **options: Any,
 ) -> list[ChosenDesign]:
     """:func:`best_design` (with its keyword ``options``) for each ``(budget, start, launch,
-    max_observations)`` of ``missions``: the same designs (bit for bit, and cached alike), with
-    the finalists of every ranking scored together. On a large field their photos are then drawn
-    in one pass of :func:`drawn_scores`, where a smaller budget's design that begins as a larger
-    budget's (the same lattice, cut shorter) shares its draws: the survey ranks designs for its
-    whole budget and for part of it before take-off."""
-    rankings = [_ranking(model, cost_model, *m, **options) for m in missions]
-    pending = [r for r in rankings if isinstance(r, _Finalists)]
-    scores = _score_sets(model, [f.plots for r in pending for _, _, f in r.finalists], pending[0]) if pending else []
-    out: list[ChosenDesign] = []
-    for r in rankings:
-        if isinstance(r, _Finalists):
-            out.append(_chosen(r, scores[: len(r.finalists)], cost_model))
+    max_observations)`` of ``missions``: the same designs, bit for bit, and cached alike. Every
+    mission and option is checked before any work; the finalists of every ranking are scored
+    together. On a large field their photos are then drawn in one pass of :func:`drawn_scores`,
+    where a smaller budget's design that begins as a larger budget's (the same lattice, cut
+    shorter) shares its draws: the survey ranks designs for its whole budget and for part of it
+    before take-off."""
+    opts = _ranking_options(**options)
+    checked = [_check_mission(model.grid, *m) for m in missions]
+    mkey = _model_key(model)
+    keys = [(mkey, cost_model, *m, *opts.values()) for m in checked]
+    found: dict[tuple, ChosenDesign | _Finalists] = {}
+    for key, mission in zip(keys, checked, strict=True):
+        if key in found:  # asked twice: as a second best_design call, a cache hit
+            _STATS["hits"] += 1
+            continue
+        found[key] = _ranking(model, cost_model, mission, key, **opts)
+    pending = [r for r in found.values() if isinstance(r, _Finalists)]
+    if pending:
+        first = pending[0]  # one model, one seed and one number of samples: the same fields
+        scores = _score_sets(model, [f.plots for r in pending for _, _, f in r.finalists], first.fields,
+                             first.n_fields, first.seed)
+        for r in pending:
+            found[r.key] = _chosen(r, scores[: len(r.finalists)], cost_model)
             scores = scores[len(r.finalists):]
-        else:
-            out.append(r)
-    return out
+    return [found[key] for key in keys]  # type: ignore[misc]
 
 
-@dataclass(frozen=True)
+def _ranking_options(samples: int = 16, seed: int = 0, rule: str = "best", screen_samples: int = 2,
+                     screen_tol: float = 0.1, keep: int = 16, screen_by: str = "coverage") -> dict[str, Any]:
+    """:func:`best_design`'s options, checked, in the order of the rankings' cache key."""
+    if rule not in RULES:
+        raise InputError(f"unknown design rule {rule!r}; choose from {', '.join(RULES)}")
+    for name, v in (("samples", samples), ("screen_samples", screen_samples), ("keep", keep)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+            raise InputError(f"{name} must be a positive integer, got {v!r}")
+    if screen_by not in ("coverage", "bp"):
+        raise InputError(f"screen_by must be 'coverage' or 'bp', got {screen_by!r}")
+    return {"samples": int(samples), "seed": int(seed), "rule": rule, "screen_samples": int(screen_samples),
+            "screen_tol": float(screen_tol), "keep": int(keep), "screen_by": screen_by}
+
+
+@dataclass(frozen=True, eq=False)
 class _Finalists:
     """A ranking's designs left to score: its cache key, budget and what the scores need."""
 
@@ -1222,33 +1246,24 @@ class _Finalists:
     rule: str
 
 
-def _score_sets(model: PairwiseMRF, plot_sets: Sequence[NDArray[np.int64]], how: _Finalists,
-                ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
-    """Expected and realised CES per set, on the ranking's fields (realised: nan when drawn)."""
-    if how.fields is not None:
-        return [_scores(model, p, how.fields) for p in plot_sets]
-    exp = drawn_scores(model, plot_sets, how.n_fields, how.seed)
-    return [(e, np.full(how.n_fields, np.nan)) for e in exp]
+def _score_sets(model: PairwiseMRF, plot_sets: Sequence[NDArray[np.int64]], fields: NDArray[np.int8] | None,
+                n_fields: int, seed: int) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """Expected and realised CES per set on the sampled ``fields``, or drawn (``None``: a large
+    field; realised CES nan)."""
+    if fields is not None:
+        return [_scores(model, p, fields) for p in plot_sets]
+    exp = drawn_scores(model, plot_sets, n_fields, seed)
+    return [(e, np.full(n_fields, np.nan)) for e in exp]
 
 
-def _ranking(model: PairwiseMRF, cost_model: CostModel, budget: float, start: int, launch: int,
-             max_observations: int, *, samples: int = 16, seed: int = 0, rule: str = "best",
-             screen_samples: int = 2, screen_tol: float = 0.1, keep: int = 16,
-             screen_by: str = "coverage") -> ChosenDesign | _Finalists:
-    """One ranking of :func:`best_design` up to its finalists (or its answer, when cached or
-    when the rule leaves nothing to rank)."""
-    if rule not in RULES:
-        raise InputError(f"unknown design rule {rule!r}; choose from {', '.join(RULES)}")
+def _ranking(model: PairwiseMRF, cost_model: CostModel, mission: tuple[float, int, int, int], key: tuple, *,
+             samples: int, seed: int, rule: str, screen_samples: int, screen_tol: float, keep: int,
+             screen_by: str) -> ChosenDesign | _Finalists:
+    """One ranking of :func:`best_design` (a checked mission and options) up to its finalists,
+    or its answer when cached or when the rule leaves nothing to rank."""
     grid = model.grid
-    budget, start, launch, max_observations = _check_mission(grid, budget, start, launch, max_observations)
-    for name, v in (("samples", samples), ("screen_samples", screen_samples), ("keep", keep)):
-        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
-            raise InputError(f"{name} must be a positive integer, got {v!r}")
-    mkey = _model_key(model)
-    if screen_by not in ("coverage", "bp"):
-        raise InputError(f"screen_by must be 'coverage' or 'bp', got {screen_by!r}")
-    key = (mkey, cost_model, budget, start, launch, max_observations, int(samples), int(seed), rule,
-           int(screen_samples), float(screen_tol), int(keep), screen_by)
+    budget, start, launch, max_observations = mission
+    mkey = key[0]
     if key in _RANKINGS:
         _STATS["hits"] += 1
         _RANKINGS.move_to_end(key)
@@ -1264,8 +1279,7 @@ def _ranking(model: PairwiseMRF, cost_model: CostModel, budget: float, start: in
         name, plots = densest_whole(model, cost_model, budget, start, launch, max_observations)
         arr = np.asarray(plots, dtype=np.int64)
         flight = _fly(arr, grid, cost_model, budget, start, launch, max_observations, fill=False)
-        how = _Finalists(key, budget, [], 1, n_fields, fields, int(seed), rule)
-        expected, realised = _score_sets(model, [arr], how)[0]
+        expected, realised = _score_sets(model, [arr], fields, n_fields, int(seed))[0]
         params = _today(grid, model.mask, name).params
         chosen = ChosenDesign(name, params, "serpentine", tuple(plots), flight.budget_used, float(expected.mean()),
                               _se(expected), float(realised.mean()), n_fields, rule, 1, 1)

@@ -49,7 +49,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .._threads import shared_pool
+from .._threads import map_on_threads
 from ..errors import InputError
 from ..grid import FieldGrid
 from ..mrf.belief_propagation import Posterior
@@ -367,15 +367,12 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
 
     # the plans are independent and their kernels release the GIL: on a large field, where each
     # takes ~0.1 s, they share the cores numba may use (one in a campaign's workers)
-    threads = min(numba.get_num_threads(), len(jobs)) if large else 1
-    if threads > 1:
-        plans = list(shared_pool(threads).map(plan, jobs))
-    else:
-        plans = [plan(job) for job in jobs]
-    # a large field's options are scored by drawing their photos one after the other; the order
-    # does not change what a set's draws estimate, so the photos of a design go first, in the
-    # design's order: the options built on one design then begin alike and share those draws
-    # (mrf.clamped.drawn_utilities)
+    plans = map_on_threads(plan, jobs, min(numba.get_num_threads(), len(jobs)) if large else 1)
+    # a large field's options are scored by drawing their photos one after the other from the
+    # model's predictive, and any order draws from the same joint (up to BP's approximation); so
+    # a design's photos go first, in the design's order: the options built on one design then
+    # begin alike and share those draws (mrf.clamped.drawn_utilities). The drawn values differ
+    # from the flight order's (other uniforms per class), not what they estimate.
     drawn_sets = [o[4] for o in options]
     for (share, design_name, committed, objective, weight), route in zip(jobs, plans, strict=True):
         # the committed photos are flown in the plan's order; keep those the plan kept
@@ -385,6 +382,7 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
         in_plan = set(route.plots)
         drawn_sets.append(tuple(p for p in committed if p in in_plan) + tuple(p for p in route.plots
                                                                               if p not in in_design))
+        assert sorted(drawn_sets[-1]) == sorted(route.plots)
     for o in options:
         assert route_budget(grid, cm, start, o[4], launch) <= budget + 1e-6
     shares_of = [o[0] for o in options]
