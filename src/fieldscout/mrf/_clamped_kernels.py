@@ -18,7 +18,8 @@ from ._kernels import max_marginal, run_from_plot
 
 @njit(cache=True, nogil=True)
 def _window_max_marginals(phi, msgs, out, weight):
-    """``out += weight * max_k b(r, c, k)`` for every plot of the window arrays."""
+    """``out += weight * max_k b(r, c, k)`` for every plot of the window arrays (not through
+    :func:`max_marginal`: ``weight * m / s`` and ``weight * (m / s)`` are not the same float)."""
     rows, cols, k = phi.shape
     for r in range(rows):
         for c in range(cols):

@@ -378,6 +378,12 @@ class _Sweeps:
     converged: bool = True
 
 
+def _add_sweeps(into: Any, run: _Sweeps) -> None:
+    """Count ``run``'s sweeps and convergence in ``into`` (a :class:`_Side` or a :class:`_Sweeps`)."""
+    into.sweeps += run.sweeps
+    into.converged = into.converged and run.converged
+
+
 def _send(log_t: NDArray, log_o: NDArray) -> NDArray:
     return _kernels.send_matrices(np.exp(log_t - log_t.max()), np.exp(log_o - log_o.max()))
 
@@ -496,9 +502,8 @@ class _Bethe:
             done = map_on_threads(lambda j: column(za, grad, j), range(za.size),
                                   min(numba.get_num_threads(), za.size))
             for _, (free, clamped) in done:
-                for mine, theirs in ((self.free, free), (self.clamped, clamped)):
-                    mine.sweeps += theirs.sweeps
-                    mine.converged = mine.converged and theirs.converged
+                _add_sweeps(self.free, free)
+                _add_sweeps(self.clamped, clamped)
             return np.stack([col for col, _ in done], axis=1)
 
         za, value, steps, converged, h = _newton(fun, base[active], hess, max_steps, step_tol, max_move=1.0)
@@ -712,8 +717,7 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
     # campaign's workers, where this runs in order)
     counts = map_on_threads(point, range(g_count), min(numba.get_num_threads(), g_count))
     for count in counts:
-        side.sweeps += count.sweeps
-        side.converged = side.converged and count.converged
+        _add_sweeps(side, count)
     state = _GridState(key, seq, betas, u1.copy(), loglik, free_log_z, free1_log_z, free0, clamped0, aligned0, free1,
                        clamped1)
     return loglik, learned, state

@@ -300,11 +300,49 @@ def _plot_value(m, best, sectors):
 
 
 @njit(cache=True)
+def _value_gain(m, best, j, s, a, sectors):
+    """What plot j's value (:func:`_plot_value`, with ``m`` its value now) gains when its best
+    informant on side ``s`` rises to ``a`` (above ``best[j, s]``). Both values are computed
+    from ``best`` in place, in :func:`_plot_value`'s order (the same floats), without copying
+    the informants: this is the plans' and the objective values' innermost loop."""
+    own = best[j, _SELF]
+    if own >= 1.0 or (sectors and m >= 1.0):  # known: 1 before and after
+        return 0.0
+    own_after = a if s == _SELF else own
+    if not sectors:
+        # the largest informant or the plot's own value; raising side s to a (above its old
+        # best) makes it the larger of the old value and a
+        before = m
+        for u in range(5):
+            if best[j, u] > before:
+                before = best[j, u]
+        after = 1.0 if own_after >= 1.0 else max(before, a)
+    else:
+        keep = 1.0
+        keep_after = 1.0
+        for u in range(4):
+            b = best[j, u]
+            if b > m:
+                keep *= 1.0 - (b - m) / (1.0 - m)
+            b = a if u == s else b
+            if b > m:
+                keep_after *= 1.0 - (b - m) / (1.0 - m)
+        before = 1.0 - (1.0 - m) * keep
+        if own > before:  # a noisy photo of j itself
+            before = own
+        if own_after >= 1.0:
+            after = 1.0
+        else:
+            after = 1.0 - (1.0 - m) * keep_after
+            if own_after > after:
+                after = own_after
+    return after - before
+
+
+@njit(cache=True)
 def _gain(t, plots, value, valid, side, now, best, sectors, weight):
     """What photo t adds to the objective: per plot of its window where it beats the best
-    informant on its side, the plot's :func:`_plot_value` after minus before, weighted. Both
-    values are computed here from ``best`` as :func:`_plot_value` does (the same floats, in the
-    same order) without copying the informants: this is the plans' innermost loop."""
+    informant on its side, :func:`_value_gain`, weighted."""
     g = 0.0
     for q in range(plots.shape[1]):
         if not valid[t, q]:
@@ -314,39 +352,7 @@ def _gain(t, plots, value, valid, side, now, best, sectors, weight):
         a = value[t, q]
         if a <= best[j, s]:
             continue
-        m = now[j]
-        own = best[j, _SELF]
-        if own >= 1.0 or (sectors and m >= 1.0):  # known: 1 before and after
-            continue
-        own_after = a if s == _SELF else own
-        if not sectors:
-            # the largest informant or the plot's own value; raising side s to a (above its old
-            # best) makes it the larger of the old value and a
-            before = m
-            for u in range(5):
-                if best[j, u] > before:
-                    before = best[j, u]
-            after = 1.0 if own_after >= 1.0 else max(before, a)
-        else:
-            keep = 1.0
-            keep_after = 1.0
-            for u in range(4):
-                b = best[j, u]
-                if b > m:
-                    keep *= 1.0 - (b - m) / (1.0 - m)
-                b = a if u == s else b
-                if b > m:
-                    keep_after *= 1.0 - (b - m) / (1.0 - m)
-            before = 1.0 - (1.0 - m) * keep
-            if own > before:  # a noisy photo of j itself
-                before = own
-            if own_after >= 1.0:
-                after = 1.0
-            else:
-                after = 1.0 - (1.0 - m) * keep_after
-                if own_after > after:
-                    after = own_after
-        g += weight[j] * (after - before)
+        g += weight[j] * _value_gain(now[j], best, j, s, a, sectors)
     return g
 
 
@@ -577,7 +583,6 @@ def _sector_sets(lo, hi, starts, members, plots, value, valid, side, now, base, 
     n = now.shape[0]
     best = np.zeros((n, 5))
     touched = np.zeros(n, dtype=np.bool_)
-    scratch = np.empty(5)
     for s in range(lo, hi):
         gain = 0.0
         for m in range(starts[s], starts[s + 1]):
@@ -590,11 +595,7 @@ def _sector_sets(lo, hi, starts, members, plots, value, valid, side, now, base, 
                 a = value[t, q]
                 if a <= best[j, u]:
                     continue
-                for v in range(5):
-                    scratch[v] = best[j, v]
-                before = _plot_value(now[j], scratch, True)
-                scratch[u] = a
-                gain += _plot_value(now[j], scratch, True) - before
+                gain += _value_gain(now[j], best, j, u, a, True)
                 best[j, u] = a
                 touched[j] = True
         out[s] = base + gain

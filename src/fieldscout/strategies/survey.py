@@ -368,21 +368,12 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     # the plans are independent and their kernels release the GIL: on a large field, where each
     # takes ~0.1 s, they share the cores numba may use (one in a campaign's workers)
     plans = map_on_threads(plan, jobs, min(numba.get_num_threads(), len(jobs)) if large else 1)
-    # a large field's options are scored by drawing their photos one after the other from the
-    # model's predictive, and any order draws from the same joint (up to BP's approximation); so
-    # a design's photos go first, in the design's order: the options built on one design then
-    # begin alike and share those draws (mrf.clamped.drawn_utilities). The drawn values differ
-    # from the flight order's (other uniforms per class), not what they estimate.
-    drawn_sets = [o[4] for o in options]
+    designs_alone = len(options)
     for (share, design_name, committed, objective, weight), route in zip(jobs, plans, strict=True):
         # the committed photos are flown in the plan's order; keep those the plan kept
         in_design = set(committed)
         kept = tuple(p for p in route.plots if p in in_design)
         options.append((share, design_name, objective, kept, route.plots, weight))
-        in_plan = set(route.plots)
-        drawn_sets.append(tuple(p for p in committed if p in in_plan) + tuple(p for p in route.plots
-                                                                              if p not in in_design))
-        assert sorted(drawn_sets[-1]) == sorted(route.plots)
     for o in options:
         assert route_budget(grid, cm, start, o[4], launch) <= budget + 1e-6
     shares_of = [o[0] for o in options]
@@ -397,6 +388,8 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
             eligible = [e and (s >= 1.0 or both[i, 1].mean() >= design_edge - 1e-9)
                         for i, (e, s) in enumerate(zip(eligible, shares_of, strict=True))]
     else:  # a large field: the options' photos drawn from the prior (designs.drawn_scores)
+        drawn_sets = [o[4] for o in options[:designs_alone]] + [
+            _design_first(job[2], route.plots) for job, route in zip(jobs, plans, strict=True)]
         per_field = _drawn_portfolio(model, drawn_sets, shares_of, ranking_draws(grid.n_plots, samples),
                                      beat_design_by)
         eligible = _clear_of_design(per_field, shares_of, beat_design_by)
@@ -415,6 +408,20 @@ def _choose(view: MissionView, shares: tuple[float, ...], objectives: tuple[str,
     if len(_CHOICES) > _CHOICE_CACHE_SIZE:
         _CHOICES.popitem(last=False)
     return choice, values
+
+
+def _design_first(committed: tuple[int, ...], plots: tuple[int, ...]) -> tuple[int, ...]:
+    """A plan's photos in the order its options are drawn: the design's photos it kept first, in
+    the design's order, then the rest in the plan's.
+
+    The drawn scores draw a set's photos one after the other from the model's predictive, and
+    any order draws from the same joint (up to BP's approximation): the values differ from the
+    flight order's (other uniforms per class), not what they estimate. This way the options
+    built on one design begin alike and share those draws (mrf.clamped.drawn_utilities)."""
+    in_plan, in_design = set(plots), set(committed)
+    out = tuple(p for p in committed if p in in_plan) + tuple(p for p in plots if p not in in_design)
+    assert sorted(out) == sorted(plots)
+    return out
 
 
 def _drawn_portfolio(model: Any, sets: list[tuple[int, ...]], shares: list[float], draws: int,
