@@ -10,7 +10,10 @@
   on the same photos (commonest class of the photos, nearest neighbour), and from 60 photos on
   (60 kJ) against the share of the whole field's commonest class.
 * Cost: one re-estimation on 17 x 25 with 60 photos (target <= 50 ms) and a whole learned
-  mission's CPU against the same mission without learning (target <= 2x).
+  mission's CPU against the same mission without learning (target <= 2x): in the synthetic case
+  the missions share a worker process (a campaign's way: the fixed prior's take-off plan is made
+  once for every field), and in ``alone`` each mission is flown by itself in a fresh process
+  (``fieldscout mission``'s way).
 
 Run: ``python benchmarks/bench_learning.py`` (``--fields 50`` per case; ``--quick`` = 12).
 """
@@ -19,6 +22,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -115,6 +120,44 @@ def real(pool: ProcessPoolExecutor) -> None:
                       f"(target > 0)", flush=True)
 
 
+_ALONE = """
+import sys, time
+import fieldscout as fs
+from fieldscout.mission import run_mission
+from fieldscout.mission.warmup import compile_kernels
+truth_model, index, cost_model = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+budget, learn = float(sys.argv[4]), sys.argv[5] == "1"
+compile_kernels()  # as `fieldscout mission` does before its clock starts
+grid = fs.FieldGrid(17, 25)
+true = fs.mrf.m2(grid) if truth_model == "m2" else fs.mrf.m1(grid, beta=2.0)
+truth = true.sample(int(sys.argv[6]), seed=int(sys.argv[7]) + (truth_model == "m2"))[index]
+prior = fs.mrf.m1(grid, beta=1.0) if learn else true
+t = time.process_time()
+run_mission(truth, prior, "survey", cost_model, budget, seed=index, learn=learn)
+print(time.process_time() - t)
+"""
+
+
+def alone(n: int) -> None:
+    """Each mission flown alone in a fresh process, one after the other, as ``fieldscout
+    mission`` flies it: nothing is remembered from an earlier mission (the synthetic case's
+    missions share a process, where the fixed prior's take-off plan is made once for all
+    fields)."""
+    print("\n## A mission flown alone (a fresh process each), learned against the true prior, CPU s")
+    for truth_model, cost_model, budget in (("m2", "energy", 60_000.0), ("m1", "energy", 20_000.0)):
+        cpu: dict[bool, list[float]] = {False: [], True: []}
+        for index in range(n):
+            for learn in (False, True):
+                out = subprocess.run([sys.executable, "-c", _ALONE, truth_model, str(index), cost_model, str(budget),
+                                      str(int(learn)), "50", str(FIELD_SEED)], capture_output=True, text=True,
+                                     check=True)
+                cpu[learn].append(float(out.stdout.split()[-1]))
+        fixed, learned = np.median(cpu[False]), np.median(cpu[True])
+        print(f"{truth_model} {cost_model} {budget:g}: fixed {fixed:.2f} s, learned {learned:.2f} s (median of "
+              f"{n}): {learned / fixed:.2f}x (target <= 2x: {'met' if learned <= 2 * fixed else 'MISSED'})",
+              flush=True)
+
+
 def cost() -> None:
     print("\n## Cost of one re-estimation, 17 x 25, 60 photos")
     grid = fs.FieldGrid(17, 25)
@@ -142,7 +185,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fields", type=int, default=50)
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--cases", default="synthetic,real,cost")
+    ap.add_argument("--cases", default="synthetic,real,cost,alone")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
     n = 12 if args.quick else args.fields
@@ -155,6 +198,8 @@ def main() -> None:
             synthetic(pool, n)
     if "cost" in cases:
         cost()
+    if "alone" in cases:
+        alone(6)
 
 
 if __name__ == "__main__":

@@ -47,6 +47,41 @@ def test_conditionals_match_brute_force():
         assert np.allclose(logits[r, c] - logits[r, c, 0], want)
 
 
+def _reference_sample(model, count, seed, sweeps):
+    """The sampler as first written, in NumPy: whole-field conditionals, then one colour's
+    Gumbel-max draws."""
+    rng = np.random.default_rng(seed)
+    rows, cols = model.grid.shape
+    x = rng.integers(0, model.n_classes, size=(count, rows, cols))
+    colour = (np.add.outer(np.arange(rows), np.arange(cols)) % 2).astype(bool)
+    for _ in range(sweeps):
+        for mask in (colour, ~colour):
+            logits = conditional_logits(model, x)[:, mask]
+            x[:, mask] = np.argmax(logits + rng.gumbel(size=logits.shape), axis=-1)
+    x[:, ~model.mask.reshape(rows, cols)] = 0
+    return x.astype(np.int8)
+
+
+@pytest.mark.parametrize("case", ["m1", "m2-k3", "potts-k5-masked", "user-potentials"])
+def test_the_compiled_sampler_draws_the_reference_fields(case):
+    """Same seed, same fields as the NumPy reference, bit for bit (the logits are summed in
+    the same order, ties broken alike), masked or not, for any K and potentials."""
+    g = fs.FieldGrid(7, 9)
+    rng = np.random.default_rng(4)
+    if case == "m1":
+        model = fs.mrf.m1(g)
+    elif case == "m2-k3":
+        model = fs.mrf.m2(g, n_classes=3)
+    elif case == "potts-k5-masked":
+        mask = np.add.outer(np.arange(7), np.arange(9)) < 11
+        model = fs.mrf.parametric(g, (0.1, -0.2, 0.3, 0.0, 0.5), 0.8, 0.4, "potts", mask=mask)
+    else:
+        model = fs.mrf.from_potentials(g, rng.normal(size=(4, 4)), rng.normal(size=(4, 4)), rng.normal(size=(63, 4)))
+    for seed, count, sweeps in ((0, 1, 5), (3, 6, 20)):
+        assert np.array_equal(model.sample(count, seed=seed, sweeps=sweeps),
+                              _reference_sample(model, count, seed, sweeps))
+
+
 def test_gibbs_marginals_match_exact_on_a_tiny_grid():
     g = fs.FieldGrid(3, 3)
     m = fs.mrf.m2(g, n_classes=3, beta_t=2.0, beta_o=0.5)

@@ -330,6 +330,31 @@ def test_a_learning_survey_flies_a_dense_design_whole(field):
         assert survey.choice_.share == survey.learning_share
 
 
+def test_a_learning_survey_weighs_its_portfolio_only_where_a_dense_design_may_win(field, monkeypatch):
+    """Where the whole budget's design stops short of the photo limit, the portfolio could not
+    keep a dense design, so a learning mission's take-off skips it: the same flight as a take-off
+    that weighs it first."""
+    from fieldscout.strategies import Survey
+    from fieldscout.strategies import survey as survey_module
+
+    model, truth = field
+
+    class WeighsAlways(Survey):
+        def _learning_designs(self, view):
+            return super()._learning_designs(view)[0], True
+
+    weighed = []
+    choose = survey_module._choose
+    monkeypatch.setattr(survey_module, "_choose", lambda *a, **k: weighed.append(1) or choose(*a, **k))
+    for cost_model, budget, dense in (("energy", 15_000.0, False), ("paper", 300.0, True)):
+        weighed.clear()
+        fast = run_mission(truth, model, Survey(), cost_model, budget, learn=True)
+        assert len(weighed) == int(dense)
+        always = run_mission(truth, model, WeighsAlways(), cost_model, budget, learn=True)
+        assert len(weighed) == int(dense) + 1
+        assert fast.path == always.path and fast.summary["ces"] == always.summary["ces"]
+
+
 def test_bad_survey_settings():
     from fieldscout.strategies import Survey
 

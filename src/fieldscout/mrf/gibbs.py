@@ -7,6 +7,7 @@ so each half-sweep redraws half the field at once, for all fields in the batch t
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from ..errors import InputError
@@ -65,11 +66,45 @@ def gibbs_sample(
     rows, cols = model.grid.shape
     x = rng.integers(0, model.n_classes, size=(int(count), rows, cols))
     colour = (np.add.outer(np.arange(rows), np.arange(cols)) % 2).astype(bool)
+    # each colour's plots in row-major order: the order of x[:, mask], which the draws follow
+    plots = [np.flatnonzero(mask).astype(np.int64) for mask in (colour, ~colour)]
+    unary = np.ascontiguousarray(model.log_unary.reshape(rows, cols, model.n_classes), dtype=np.float64)
+    inside = np.ascontiguousarray(model.mask.reshape(rows, cols))
+    along = np.ascontiguousarray(model.log_along, dtype=np.float64)
+    across = np.ascontiguousarray(model.log_across, dtype=np.float64)
     for _ in range(int(sweeps)):
-        for mask in (colour, ~colour):
-            logits = conditional_logits(model, x)[:, mask]  # (F, m, K)
+        for half in plots:
             # Gumbel-max draws a class with probability softmax(logits)
-            g = rng.gumbel(size=logits.shape)
-            x[:, mask] = np.argmax(logits + g, axis=-1)
+            g = rng.gumbel(size=(x.shape[0], half.size, model.n_classes))
+            _redraw(x, half, unary, along, across, inside, g)
     x[:, ~model.mask.reshape(rows, cols)] = 0  # outside the field: no weeds to speak of
     return x.astype(np.int8)
+
+
+@njit(cache=True)
+def _redraw(x: NDArray, plots: NDArray, unary: NDArray, along: NDArray, across: NDArray, inside: NDArray,
+            gumbel: NDArray) -> None:  # pragma: no cover - compiled
+    """Redraw ``plots`` (one colour: none neighbours another) of every field in place, each as
+    ``argmax(logits + gumbel)``. The logits are :func:`conditional_logits`' to the bit: the same
+    terms added in the same order (unary, left, right, above, below; a neighbour outside the
+    mask adds nothing), and ties go to the lowest class as in ``np.argmax``."""
+    n_fields, rows, cols = x.shape
+    k = unary.shape[2]
+    for f in range(n_fields):
+        for j in range(plots.size):
+            r, c = plots[j] // cols, plots[j] % cols
+            best, best_value = 0, -np.inf
+            for cls in range(k):
+                v = unary[r, c, cls]
+                if c > 0 and inside[r, c - 1]:
+                    v += along[x[f, r, c - 1], cls]
+                if c < cols - 1 and inside[r, c + 1]:
+                    v += along[cls, x[f, r, c + 1]]
+                if r > 0 and inside[r - 1, c]:
+                    v += across[x[f, r - 1, c], cls]
+                if r < rows - 1 and inside[r + 1, c]:
+                    v += across[cls, x[f, r + 1, c]]
+                v += gumbel[f, j, cls]
+                if v > best_value or cls == 0:
+                    best, best_value = cls, v
+            x[f, r, c] = best

@@ -69,9 +69,9 @@ from .coverage import (
     thinned_candidates,
 )
 from .designs import (
+    ChosenDesign,
     _model_key,
     _sampled_fields,
-    best_design,
     best_designs,
     drawn_scores,
     expected_scores,
@@ -211,6 +211,11 @@ class Survey(StrategyBase):
     def _take_off(self, view: MissionView) -> list[int]:
         """The first plan: the portfolio's choice, or, when the mission learns its prior, a
         design for part of the budget whose photos the prior is learned from."""
+        part = None
+        if view.learning:
+            part, may_be_dense = self._learning_designs(view)
+            if not may_be_dense:  # the portfolio cannot keep a dense design: no need to weigh it
+                return self._fly_part(part)
         choice, values = _choose(view, self.shares, self.objectives, self.samples, self.beat_design_by,
                                  self.edge_weights, self.keep_edges)
         # a learning mission flies the portfolio's choice only where it is the design alone and
@@ -220,21 +225,8 @@ class Survey(StrategyBase):
         # 0.008 +- 0.004 worse than the design with learning. Where the budget binds (real fields
         # at 60 kJ) the spread half design and the plan against the learned prior did better.
         dense = choice.share >= 1.0 and len(choice.plots) >= view.left_to_observe
-        if view.learning and not dense:
-            # the prior at take-off is a guess: fly a systematic design for part of the budget
-            # first (it spreads the photos the prior is learned from), then plan the rest
-            # against the prior learned from them
-            share = self.learning_share
-            part_slots = view.left_to_observe if view.cost_model.budget_per_observation > 0 else max(
-                1, int(view.left_to_observe * share))
-            chosen = best_design(view.model, view.cost_model, view.remaining_budget * share, view.position,
-                                 view.launch, part_slots, samples=self.samples)
-            objective = "sectors" if view.cost_model.budget_per_observation == 0 else "coverage"
-            self.choice_ = SurveyChoice(share, chosen.name, objective, (), tuple(chosen.plots),
-                                        float(chosen.expected_ces), ())
-            self.committed_ = []
-            self.in_design_ = True  # flown whole: no re-plan until it is done
-            return list(chosen.plots)
+        if part is not None and not dense:
+            return self._fly_part(part)
         self.choice_ = choice
         if values is not None and view.grid.n_plots > LARGE_FIELD_PLOTS:
             # a large field's first re-plan updates these where the photos moved the beliefs
@@ -242,6 +234,36 @@ class Survey(StrategyBase):
         self.committed_ = list(choice.committed)
         self.cadence_ = self._cadence(len(choice.plots))
         return list(choice.plots)
+
+    def _learning_designs(self, view: MissionView) -> tuple[tuple[ChosenDesign, str], bool]:
+        """A learning mission's design for part of the budget (with the objective that completes
+        it), and whether the portfolio might keep a dense design instead: only if the best
+        design for the whole budget photographs up to the sampling limit. Ranked together (the
+        whole budget's ranking is the one the portfolio then reuses); where the whole budget's
+        design stops short of the limit, the portfolio's coverage plans and their scores (most
+        of a take-off's CPU) are not made at all: the same flight either way."""
+        # the prior at take-off is a guess: fly a systematic design for part of the budget
+        # first (it spreads the photos the prior is learned from), then plan the rest
+        # against the prior learned from them
+        share = self.learning_share
+        cm = view.cost_model
+        part_slots = (view.left_to_observe if cm.budget_per_observation > 0
+                      else max(1, int(view.left_to_observe * share)))
+        missions = [(view.remaining_budget * share, view.position, view.launch, part_slots)]
+        if 1.0 in self.shares:
+            missions.append((view.remaining_budget, view.position, view.launch, view.left_to_observe))
+        chosen = best_designs(view.model, cm, missions, samples=self.samples)
+        objective = "sectors" if cm.budget_per_observation == 0 else "coverage"
+        may_be_dense = len(chosen) > 1 and len(chosen[1].plots) >= view.left_to_observe
+        return (chosen[0], objective), may_be_dense
+
+    def _fly_part(self, part: tuple[ChosenDesign, str]) -> list[int]:
+        chosen, objective = part
+        self.choice_ = SurveyChoice(self.learning_share, chosen.name, objective, (), tuple(chosen.plots),
+                                    float(chosen.expected_ces), ())
+        self.committed_ = []
+        self.in_design_ = True  # flown whole: no re-plan until it is done
+        return list(chosen.plots)
 
     def _replan(self, view: MissionView) -> list[int]:
         observed = view.observed_mask()
