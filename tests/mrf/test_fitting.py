@@ -210,6 +210,21 @@ def test_the_couplings_are_the_peak_of_their_posterior_not_its_mean():
     assert abs(np.exp(np.median(modes)) / 2.0 - 1) <= 0.25
 
 
+def test_a_coupling_where_the_bethe_excess_breaks_is_left_out():
+    """Three classes, 13 photos down one side of a 20 x 20 field (9 of class 0, 4 of class 1):
+    at beta 5.8 the free field is 99.8 % middle class, the learned classes' Bethe excess there
+    gave the photos a log-likelihood of +219 nats (impossible: it cannot be positive), and the
+    fit took it and painted the field with class 1. Left out, the fit maps the photos' class."""
+    grid = fs.FieldGrid(20, 20)
+    start = MRFParameters.default(3).build(grid)
+    obs = {0: 1, 20: 1, 40: 1, 60: 0, 80: 0, 100: 0, 120: 1, 140: 0, 160: 0, 180: 0, 200: 0, 220: 0, 240: 0}
+    res = fit_parameters(start, obs)
+    assert max(res.parameters.beta_t, res.parameters.beta_o) < COUPLING_STEPS[-1]
+    assert res.log_evidence < 0
+    mpm = res.model.posterior(obs).marginals.argmax(axis=1)
+    assert np.mean(mpm == 0) > 0.6
+
+
 def test_fit_is_deterministic_including_warm_starts(small_case):
     grid, _, obs = small_case
     start = MRFParameters.default(3).build(grid)

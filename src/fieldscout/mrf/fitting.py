@@ -1053,15 +1053,29 @@ def fit_parameters(
             layout, u1, evidence, seq, grid_prev, key, betas, grid_side)
         n_axis = len(COUPLING_STEPS)
         log_axis = np.log(np.asarray(COUPLING_STEPS) * prior.beta)
+        # the photos' log-likelihood cannot be positive: where the Bethe excess makes the learned
+        # classes' one so, its free and clamped runs stand in different phases and it says
+        # nothing at that coupling (3 classes from 13 photos: +219 nats at beta 5.8, where the
+        # free field is 99.8 % middle class, against -7.4 at the best sound point; the fit took
+        # it and painted the field with a class 10 % of it holds). It is left out there; the
+        # uniform classes' likelihood stands in for it in the interpolation.
+        broken = loglik1 > 0.0
+        broken &= not broken.all()  # nothing sound to fall back on: keep what there is
+        loglik1 = np.where(broken, loglik0, loglik1)
         fine, lik0 = _refine(log_axis, loglik0.reshape(n_axis, n_axis))
         lik1 = _refine(log_axis, loglik1.reshape(n_axis, n_axis))[1]
         fine_betas = np.exp(np.stack(np.meshgrid(fine, fine, indexing="ij"), axis=-1).reshape(-1, 2))
         log_prior = _grid_log_prior(prior, fine_betas)
+        nearest = np.rint((np.arange(fine.size)) / REFINE).astype(int)
+
+        def on_fine(coarse: NDArray[np.bool_]) -> NDArray[np.bool_]:
+            return coarse.reshape(n_axis, n_axis)[nearest[:, None], nearest[None, :]].ravel()
+
+        if broken.any():
+            lik1 = np.where(on_fine(broken).reshape(lik1.shape), -np.inf, lik1)
         if prior.exclude_ordered:  # BP's ordered phase: see ParameterPrior
             ordered = np.asarray(_ordered_couplings(k, start.pair_form, tuple(map(tuple, betas.tolist()))))
-            nearest = np.rint((np.arange(fine.size)) / REFINE).astype(int)
-            coarse = ordered.reshape(n_axis, n_axis)[nearest[:, None], nearest[None, :]].ravel()
-            log_prior = np.where(coarse, -np.inf, log_prior)
+            log_prior = np.where(on_fine(ordered), -np.inf, log_prior)
         if alpha == 0 or q == 1:  # improper class prior or no choice: always learn
             log_post = np.stack([np.full(log_prior.shape, -np.inf), lik1.ravel() + log_prior], axis=1)
         else:
