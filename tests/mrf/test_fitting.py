@@ -225,6 +225,35 @@ def test_a_coupling_where_the_bethe_excess_breaks_is_left_out():
     assert np.mean(mpm == 0) > 0.6
 
 
+def test_ordered_couplings_include_the_middle_class_slide():
+    """Split phases (the 4-class linear form from beta 3.2, Potts from ~1) and, with an odd
+    number of classes, the linear form's slide into its middle class (K = 3: 93 % of the
+    field at beta 3.24, no second fixed point) are ordered; weak couplings are not."""
+    from fieldscout.mrf.fitting import _ordered_couplings
+
+    assert _ordered_couplings(4, "linear", ((1.8, 3.24), (3.24, 3.24), (5.832, 1.0))) == (False, True, True)
+    assert _ordered_couplings(3, "linear", ((1.0, 1.0), (1.8, 1.8), (3.24, 3.24), (5.832, 1.0))) == (
+        False, False, True, True)
+    assert _ordered_couplings(3, "potts", ((0.5556, 0.5556), (1.8, 1.8))) == (False, True)
+
+
+def test_likelihoods_on_any_scale_give_the_same_fit(small_case):
+    """A likelihood vector is known up to its scale: times 2-10, the photos' log-likelihood rises
+    by the scale's log each at every coupling, the estimate stays (and no sound coupling is taken for a
+    broken one, whose bound rises with the scale)."""
+    grid, _, obs = small_case
+    start = MRFParameters.default(3).build(grid)
+    camera = np.full((3, 3), 0.1) + 0.7 * np.eye(3)  # P(report | true class), rows: true class
+    soft = {p: camera[c] for p, c in obs.items()}
+    one = fit_parameters(start, likelihoods=soft)
+    for scale in (2.0, 2.5, 3.0, 10.0):
+        scaled = fit_parameters(start, likelihoods={p: scale * v for p, v in soft.items()})
+        np.testing.assert_allclose(scaled.parameters.log_unary, one.parameters.log_unary, atol=1e-6)
+        np.testing.assert_allclose((scaled.parameters.beta_t, scaled.parameters.beta_o),
+                                   (one.parameters.beta_t, one.parameters.beta_o), rtol=1e-9)
+        assert scaled.log_evidence == pytest.approx(one.log_evidence + len(soft) * np.log(scale), abs=1e-6)
+
+
 def test_fit_is_deterministic_including_warm_starts(small_case):
     grid, _, obs = small_case
     start = MRFParameters.default(3).build(grid)

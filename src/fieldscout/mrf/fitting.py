@@ -184,8 +184,9 @@ class ParameterPrior:
       class frequencies ``softmax(log_unary)`` (a symmetric Dirichlet), shrinking toward equal
       class potentials.
     * ``exclude_ordered``: couplings at which the free BP of the model orders (several fixed
-      points, in each of which one class takes the whole field) are excluded from the estimator's
-      grid. No survey field is ordered, but from 10-30
+      points, in each of which one class takes the whole field, or one in which a class takes
+      more than three quarters of it: the linear form's middle class with an odd K) are
+      excluded from the estimator's grid. No survey field is ordered, but from 10-30
       scattered photos the prequential likelihood otherwise sometimes lands there (measured on
       the larvae field: the map painted one class, CES 0.27 where the commonest class scores
       0.55). On the linear 4-class model BP orders beyond beta ~ 2.5 isotropic, or beta_t 5.8 with
@@ -588,13 +589,21 @@ ORDER_PROBE = 25
 #: The free BP is ordered when it has several fixed points: started from messages tilted toward
 #: different classes it ends on mean class marginals that differ by more than this.
 ORDER_GAP = 0.05
+#: ... or when it has one, in which a single class takes more than this share of the field: the
+#: linear form with an odd number of classes slides into its middle class instead of splitting
+#: into phases (K = 3: 79-100 % of the field from beta 3.2 isotropic or 5.8 with 1; K = 5: 82-95 %
+#: from beta 3.2 with 5.8), and there the Bethe excess of learned classes misleads the fit as in a
+#: split phase. With an even K or the Potts form no coupling is newly flagged (the 4-class grid's
+#: unflagged points hold at most 43 % in one class, the 2-class one's 52 %).
+ORDER_SHARE = 0.75
 
 
 @functools.lru_cache(maxsize=32)
 def _ordered_couplings(k: int, pair_form: str, betas: tuple[tuple[float, float], ...]) -> tuple[bool, ...]:
     """For each (beta_t, beta_o): whether the free BP of the family (uniform classes) is ordered:
     it has several fixed points, one per class that takes the field, so that messages tilted 5 %
-    toward different classes (the extremes and the middle) end on different marginals."""
+    toward different classes (the extremes and the middle) end on different marginals; or one,
+    in which a class takes more than :data:`ORDER_SHARE` of the field."""
     from .belief_propagation import infer, uniform_messages
 
     grid = FieldGrid(ORDER_PROBE, ORDER_PROBE)
@@ -610,7 +619,7 @@ def _ordered_couplings(k: int, pair_form: str, betas: tuple[tuple[float, float],
             ends.append(infer(model, warm_start=tilted, on_nonconvergence="ignore", max_iters=2000)
                         .marginals.mean(axis=0))
         gap = max(float(np.abs(a - b).max()) for a in ends for b in ends)
-        out.append(gap > ORDER_GAP)
+        out.append(gap > ORDER_GAP or max(float(e.max()) for e in ends) > ORDER_SHARE)
     return tuple(out)
 
 
@@ -1053,13 +1062,15 @@ def fit_parameters(
             layout, u1, evidence, seq, grid_prev, key, betas, grid_side)
         n_axis = len(COUPLING_STEPS)
         log_axis = np.log(np.asarray(COUPLING_STEPS) * prior.beta)
-        # the photos' log-likelihood cannot be positive: where the Bethe excess makes the learned
-        # classes' one so, its free and clamped runs stand in different phases and it says
-        # nothing at that coupling (3 classes from 13 photos: +219 nats at beta 5.8, where the
+        # the photos' log-likelihood cannot exceed the sum of their likelihoods' largest logs (0
+        # for exact photos and camera confusion rows): where the Bethe excess puts the learned
+        # classes' one more than a nat above, its free and clamped runs stand in different
+        # phases and it says nothing at that coupling (3 classes from 13 photos: +219 nats at beta 5.8, where the
         # free field is 99.8 % middle class, against -7.4 at the best sound point; the fit took
         # it and painted the field with a class 10 % of it holds). It is left out there; the
         # uniform classes' likelihood stands in for it in the interpolation.
-        broken = loglik1 > 0.0
+        ceiling = math.fsum(math.log(max(v)) for _, v in seq)
+        broken = loglik1 > ceiling + 1.0
         broken &= not broken.all()  # nothing sound to fall back on: keep what there is
         loglik1 = np.where(broken, loglik0, loglik1)
         fine, lik0 = _refine(log_axis, loglik0.reshape(n_axis, n_axis))
