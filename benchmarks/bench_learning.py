@@ -199,7 +199,7 @@ def main() -> None:
     if "cost" in cases:
         cost()
     if "alone" in cases:
-        alone(6)
+        alone(3 if args.quick else 6)
 
 
 if __name__ == "__main__":

@@ -218,11 +218,23 @@ def test_a_coupling_where_the_bethe_excess_breaks_is_left_out():
     grid = fs.FieldGrid(20, 20)
     start = MRFParameters.default(3).build(grid)
     obs = {0: 1, 20: 1, 40: 1, 60: 0, 80: 0, 100: 0, 120: 1, 140: 0, 160: 0, 180: 0, 200: 0, 220: 0, 240: 0}
-    res = fit_parameters(start, obs)
-    assert max(res.parameters.beta_t, res.parameters.beta_o) < COUPLING_STEPS[-1]
-    assert res.log_evidence < 0
-    mpm = res.model.posterior(obs).marginals.argmax(axis=1)
-    assert np.mean(mpm == 0) > 0.6
+    # the bound alone (the middle-class slide left in the grid), and with it
+    for prior in (ParameterPrior(exclude_ordered=False), ParameterPrior()):
+        res = fit_parameters(start, obs, prior=prior)
+        assert max(res.parameters.beta_t, res.parameters.beta_o) < COUPLING_STEPS[-1]
+        assert res.log_evidence < 0
+        mpm = res.model.posterior(obs).marginals.argmax(axis=1)
+        assert np.mean(mpm == 0) > 0.6
+
+
+def test_a_grid_left_out_whole_falls_back_to_every_coupling():
+    """Under a prior centred on beta 8 every point of the 3-class grid slides into the middle
+    class (all ordered): the fit keeps what there is instead of failing on an empty posterior."""
+    grid = fs.FieldGrid(12, 12)
+    obs = {0: 1, 20: 1, 40: 0, 60: 0, 80: 2, 100: 0, 120: 1}
+    res = fit_parameters(MRFParameters.default(3).build(grid), obs, prior=ParameterPrior(beta=8.0))
+    assert np.all(np.isfinite(res.parameters.log_unary)) and np.isfinite(res.log_evidence)
+    assert res.parameters.beta_t == pytest.approx(8.0 * COUPLING_STEPS[0])
 
 
 def test_ordered_couplings_include_the_middle_class_slide():

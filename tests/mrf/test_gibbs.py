@@ -82,6 +82,21 @@ def test_the_compiled_sampler_draws_the_reference_fields(case):
                               _reference_sample(model, count, seed, sweeps))
 
 
+def test_read_only_potentials_compile_nothing_new():
+    """A model's arrays may be read-only (user potentials): the sampler copies them, so numba
+    does not compile the kernel again in flight for their signature."""
+    from fieldscout.mrf.gibbs import _redraw
+
+    g = fs.FieldGrid(4, 5)
+    fs.mrf.m1(g).sample(1, sweeps=1)
+    known = len(_redraw.signatures)
+    rng = np.random.default_rng(1)
+    unary = rng.normal(size=(20, 4))
+    model = fs.mrf.from_potentials(g, rng.normal(size=(4, 4)), rng.normal(size=(4, 4)), unary)
+    model.sample(1, sweeps=1)
+    assert len(_redraw.signatures) == known
+
+
 def test_gibbs_marginals_match_exact_on_a_tiny_grid():
     g = fs.FieldGrid(3, 3)
     m = fs.mrf.m2(g, n_classes=3, beta_t=2.0, beta_o=0.5)

@@ -1082,16 +1082,25 @@ def fit_parameters(
         def on_fine(coarse: NDArray[np.bool_]) -> NDArray[np.bool_]:
             return coarse.reshape(n_axis, n_axis)[nearest[:, None], nearest[None, :]].ravel()
 
+        every_lik1, every_prior = lik1, log_prior
         if broken.any():
             lik1 = np.where(on_fine(broken).reshape(lik1.shape), -np.inf, lik1)
         if prior.exclude_ordered:  # BP's ordered phase: see ParameterPrior
             ordered = np.asarray(_ordered_couplings(k, start.pair_form, tuple(map(tuple, betas.tolist()))))
             log_prior = np.where(on_fine(ordered), -np.inf, log_prior)
-        if alpha == 0 or q == 1:  # improper class prior or no choice: always learn
-            log_post = np.stack([np.full(log_prior.shape, -np.inf), lik1.ravel() + log_prior], axis=1)
-        else:
-            log_post = np.stack([lik0.ravel() + log_prior + math.log(1 - q),
-                                 lik1.ravel() + occam + log_prior + math.log(q)], axis=1)
+
+        def grid_posterior(lik1: NDArray, log_prior: NDArray) -> NDArray:
+            if alpha == 0 or q == 1:  # improper class prior or no choice: always learn
+                return np.stack([np.full(log_prior.shape, -np.inf), lik1.ravel() + log_prior], axis=1)
+            return np.stack([lik0.ravel() + log_prior + math.log(1 - q),
+                             lik1.ravel() + occam + log_prior + math.log(q)], axis=1)
+
+        log_post = grid_posterior(lik1, log_prior)
+        if not np.isfinite(log_post).any():
+            # every coupling left out (e.g. 3 classes under a prior centred on beta 8, where the
+            # whole grid slides into the middle class): keep what there is
+            lik1, log_prior = every_lik1, every_prior
+            log_post = grid_posterior(lik1, log_prior)
         top = float(log_post.max())
         fine_weights = np.exp(log_post - top)
         total = float(fine_weights.sum())

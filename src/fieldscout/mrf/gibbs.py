@@ -68,10 +68,12 @@ def gibbs_sample(
     colour = (np.add.outer(np.arange(rows), np.arange(cols)) % 2).astype(bool)
     # each colour's plots in row-major order: the order of x[:, mask], which the draws follow
     plots = [np.flatnonzero(mask).astype(np.int64) for mask in (colour, ~colour)]
-    unary = np.ascontiguousarray(model.log_unary.reshape(rows, cols, model.n_classes), dtype=np.float64)
-    inside = np.ascontiguousarray(model.mask.reshape(rows, cols))
-    along = np.ascontiguousarray(model.log_along, dtype=np.float64)
-    across = np.ascontiguousarray(model.log_across, dtype=np.float64)
+    # writable C-ordered copies: numba compiles read-only arrays as another signature, which
+    # would then compile in flight after the warm-up
+    unary = np.array(model.log_unary.reshape(rows, cols, model.n_classes), dtype=np.float64, order="C")
+    inside = np.array(model.mask.reshape(rows, cols), dtype=np.bool_, order="C")
+    along = np.array(model.log_along, dtype=np.float64, order="C")
+    across = np.array(model.log_across, dtype=np.float64, order="C")
     for _ in range(int(sweeps)):
         for half in plots:
             # Gumbel-max draws a class with probability softmax(logits)
