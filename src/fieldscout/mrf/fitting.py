@@ -1065,10 +1065,10 @@ def fit_parameters(
         # the photos' log-likelihood cannot exceed the sum of their likelihoods' largest logs (0
         # for exact photos and camera confusion rows): where the Bethe excess puts the learned
         # classes' one more than a nat above, its free and clamped runs stand in different
-        # phases and it says nothing at that coupling (3 classes from 13 photos: +219 nats at beta 5.8, where the
-        # free field is 99.8 % middle class, against -7.4 at the best sound point; the fit took
-        # it and painted the field with a class 10 % of it holds). It is left out there; the
-        # uniform classes' likelihood stands in for it in the interpolation.
+        # phases and it says nothing at that coupling (3 classes from 13 photos: +219 nats at
+        # beta 5.8, where the free field is 99.8 % middle class, against -7.4 at the best sound
+        # point; the fit took it and painted the field with a class 10 % of it holds). It is
+        # left out there; the uniform classes' likelihood stands in for it in the interpolation.
         ceiling = math.fsum(math.log(max(v)) for _, v in seq)
         broken = loglik1 > ceiling + 1.0
         broken &= not broken.all()  # nothing sound to fall back on: keep what there is

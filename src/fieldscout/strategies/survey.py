@@ -249,9 +249,9 @@ class Survey(StrategyBase):
         cm = view.cost_model
         part_slots = (view.left_to_observe if cm.budget_per_observation > 0
                       else max(1, int(view.left_to_observe * share)))
-        missions = [(view.remaining_budget * share, view.position, view.launch, part_slots)]
         if view.grid.n_plots > LARGE_FIELD_PLOTS:  # the mission's prior beliefs: no second BP run
             prior_posterior(view.model, _model_key(view.model), known=view.posterior)
+        missions = [(view.remaining_budget * share, view.position, view.launch, part_slots)]
         if 1.0 in self.shares:
             missions.append((view.remaining_budget, view.position, view.launch, view.left_to_observe))
         chosen = best_designs(view.model, cm, missions, samples=self.samples)
