@@ -355,6 +355,48 @@ def test_a_learning_survey_weighs_its_portfolio_only_where_a_dense_design_may_wi
         assert fast.path == always.path and fast.summary["ces"] == always.summary["ces"]
 
 
+def test_a_learning_surveys_replans_take_the_learned_couplings_with_the_take_off_classes(field, monkeypatch):
+    """The re-plans of a learning mission see the re-estimated couplings and the take-off prior's
+    class potentials (the learned ones only with ``plan_with_learned_classes``); the map takes
+    every learned parameter."""
+    from fieldscout.mission.knowledge import PriorLearner
+    from fieldscout.mrf.fitting import MRFParameters
+    from fieldscout.strategies import Survey
+    from fieldscout.strategies import survey as survey_module
+
+    model, truth = field
+    planned_on = []
+    thinned = survey_module.thinned_candidates
+    monkeypatch.setattr(survey_module, "thinned_candidates",
+                        lambda post, *a, **k: planned_on.append(post.model) or thinned(post, *a, **k))
+
+    class Recording(PriorLearner):
+        def __call__(self, *args, **kwargs):
+            learned.append(super().__call__(*args, **kwargs))
+            return learned[-1]
+
+    for with_classes in (False, True):
+        planned_on.clear()
+        learned: list = []
+        res = run_mission(truth, model, Survey(plan_with_learned_classes=with_classes), "energy", 15_000.0,
+                          learn=True, learner=Recording())
+        assert planned_on and learned
+        fitted = [MRFParameters.from_model(m) for m in learned]
+        assert any(max(map(abs, p.log_unary)) > 0.01 for p in fitted)  # the classes were learned
+        assert any(m.name != model.name for m in planned_on)  # some re-plans came after a fit
+        for m in planned_on:
+            if m.name == model.name:  # a re-plan before the first fit: the take-off prior
+                assert m.params == model.params
+                continue
+            if with_classes:
+                assert any(m is other for other in learned)
+                continue
+            p = MRFParameters.from_model(m)
+            assert m.name == "planning" and p.log_unary == (0.0,) * model.n_classes  # the take-off prior's (m1: equal)
+            assert any((p.beta_t, p.beta_o) == (q.beta_t, q.beta_o) for q in fitted)
+        assert res.summary["prior"]["name"] == "learned"
+
+
 def test_bad_survey_settings():
     from fieldscout.strategies import Survey
 
@@ -370,6 +412,8 @@ def test_bad_survey_settings():
         Survey(keep_edges="maybe")
     with pytest.raises(fs.InputError, match="edge_weight"):
         Survey(edge_weights=(-1.0,))
+    with pytest.raises(fs.InputError, match="plan_with_learned_classes must be True or False"):
+        Survey(plan_with_learned_classes="sometimes")
 
 
 def test_updated_coverage_values_match_a_fresh_computation(field):

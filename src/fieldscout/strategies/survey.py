@@ -39,6 +39,7 @@ into the first re-plan and updated there only where the photos moved the beliefs
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 from collections import OrderedDict
@@ -52,7 +53,9 @@ from numpy.typing import NDArray
 from .._threads import map_on_threads
 from ..errors import InputError
 from ..grid import FieldGrid
-from ..mrf.belief_propagation import Posterior
+from ..mrf.belief_propagation import Posterior, infer
+from ..mrf.fitting import MRFParameters
+from ..mrf.model import PairwiseMRF
 from ..quality import influence_extent
 from ..validation import check_bool, check_integer, check_number
 from .base import MissionView, StrategyBase
@@ -142,6 +145,14 @@ class Survey(StrategyBase):
         field's margins (the outer two plots) at least as well as that design: pests and weeds
         often come in from the margins, and a coverage objective that counts every plot alike
         under-photographs them (a photo there informs fewer plots).
+    plan_with_learned_classes : bool
+        When the mission learns its prior, whether the re-plans also take the learned class
+        potentials (False: the re-estimated couplings with the take-off prior's class
+        potentials; the map takes every learned parameter either way). From the ~10 photos of
+        a 20 kJ mission's design half the learned potentials are mostly noise (up to 0.66 on
+        fields whose truth is 0), and the coverage objective sends the photos wherever the
+        model is unsure, so the noise moves the plan: on 50 M2 fields without them the learned
+        mission mapped +0.009 (20 kJ) and +0.006 (60 kJ) better (``docs/learning.md``).
     """
 
     name = "survey"
@@ -149,7 +160,8 @@ class Survey(StrategyBase):
     def __init__(self, shares: tuple[float, ...] = (1.0, 0.7, 0.0), objectives: tuple[str, ...] = OBJECTIVES,
                  replan_every: int = 8, max_replans: int = 6, surprise: float = 1.0, samples: int = 16,
                  learning_share: float = 0.5, beat_design_by: float = 1.0,
-                 edge_weights: tuple[float, ...] = (1.0, 1.5), keep_edges: bool = True):
+                 edge_weights: tuple[float, ...] = (1.0, 1.5), keep_edges: bool = True,
+                 plan_with_learned_classes: bool = False):
         self.shares = tuple(check_number(s, "share", minimum=0.0, maximum=1.0) for s in shares)
         if not self.shares:
             raise InputError("survey needs at least one design share")
@@ -170,6 +182,7 @@ class Survey(StrategyBase):
         if not self.edge_weights:
             raise InputError("survey needs at least one edge weight (1.0: the plain objective)")
         self.keep_edges = check_bool(keep_edges, "keep_edges")
+        self.plan_with_learned_classes = check_bool(plan_with_learned_classes, "plan_with_learned_classes")
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, view: MissionView) -> None:
@@ -181,6 +194,8 @@ class Survey(StrategyBase):
         self.cadence_ = self.replan_every
         self.values_: tuple | None = None
         self.in_design_ = False
+        self.take_off_model_: PairwiseMRF = view.model
+        self.planning_: tuple[PairwiseMRF, PairwiseMRF] | None = None
 
     @property
     def replans(self) -> int:
@@ -273,6 +288,8 @@ class Survey(StrategyBase):
         assert self.choice_ is not None
         if self.choice_.objective is None:  # the design alone: nothing to re-plan
             return committed
+        if view.learning and not self.plan_with_learned_classes:
+            view = self._planning_view(view)
         post = view.posterior
         prev = getattr(self, "values_", None)
         if prev is not None and prev[0].model is view.model:  # same model: the same window
@@ -289,6 +306,28 @@ class Survey(StrategyBase):
                              weights=_weights(view.grid, view.model, self.choice_.edge_weight))
         self.cadence_ = self._cadence(len(plan.plots))
         return list(plan.plots)
+
+    def _planning_view(self, view: MissionView) -> MissionView:
+        """The view the re-plans of a learning mission see: the learned couplings with the
+        take-off prior's class potentials, and the beliefs under that model (see
+        ``plan_with_learned_classes``)."""
+        learned = view.model
+        if learned is self.take_off_model_:
+            return view
+        if self.planning_ is None or self.planning_[0] is not learned:
+            try:
+                fitted = MRFParameters.from_model(learned)
+                classes = MRFParameters.from_model(self.take_off_model_).log_unary
+            except InputError:  # a prior outside the family: nothing to separate
+                return view
+            # one model object per fit, so that the photo values' reuse sees the same model
+            planning = MRFParameters(classes, fitted.beta_t, fitted.beta_o, fitted.pair_form).build(
+                view.grid, learned.mask, name="planning")
+            self.planning_ = (learned, planning)
+        planning = self.planning_[1]
+        post = view.posterior
+        beliefs = infer(planning, post.observed, likelihoods=post.likelihoods, warm_start=post)
+        return dataclasses.replace(view, model=planning, posterior=beliefs)
 
     def _cadence(self, planned: int) -> int:
         """Photos until the next re-plan: the plan's photos spread over the re-plans still
