@@ -357,8 +357,8 @@ def test_a_learning_survey_weighs_its_portfolio_only_where_a_dense_design_may_wi
 
 def test_a_learning_surveys_replans_take_the_learned_couplings_with_the_take_off_classes(field, monkeypatch):
     """The re-plans of a learning mission see the re-estimated couplings and the take-off prior's
-    class potentials (the learned ones only with ``plan_with_learned_classes``); the map takes
-    every learned parameter."""
+    class potentials until ``learned_classes_after`` photos per class are in, then the learned
+    model; the map takes every learned parameter."""
     from fieldscout.mission.knowledge import PriorLearner
     from fieldscout.mrf.fitting import MRFParameters
     from fieldscout.strategies import Survey
@@ -367,28 +367,30 @@ def test_a_learning_surveys_replans_take_the_learned_couplings_with_the_take_off
     model, truth = field
     planned_on = []
     thinned = survey_module.thinned_candidates
-    monkeypatch.setattr(survey_module, "thinned_candidates",
-                        lambda post, *a, **k: planned_on.append(post.model) or thinned(post, *a, **k))
+    monkeypatch.setattr(survey_module, "thinned_candidates", lambda post, *a, **k: planned_on.append(
+        (post.model, len(post.observed))) or thinned(post, *a, **k))
 
     class Recording(PriorLearner):
         def __call__(self, *args, **kwargs):
             learned.append(super().__call__(*args, **kwargs))
             return learned[-1]
 
-    for with_classes in (False, True):
+    for after in (float("inf"), 0.0, 3.0):
         planned_on.clear()
         learned: list = []
-        res = run_mission(truth, model, Survey(plan_with_learned_classes=with_classes), "energy", 15_000.0,
+        res = run_mission(truth, model, Survey(learned_classes_after=after), "energy", 20_000.0,
                           learn=True, learner=Recording())
         assert planned_on and learned
         fitted = [MRFParameters.from_model(m) for m in learned]
         assert any(max(map(abs, p.log_unary)) > 0.01 for p in fitted)  # the classes were learned
-        assert any(m.name != model.name for m in planned_on)  # some re-plans came after a fit
-        for m in planned_on:
+        assert any(m.name != model.name for m, _ in planned_on)  # some re-plans came after a fit
+        if after == 3.0:  # both kinds of re-plan after a fit in this mission (12 photos: 3 per class)
+            assert min(n for m, n in planned_on if m.name != model.name) < 12 <= max(n for _, n in planned_on)
+        for m, photos in planned_on:
             if m.name == model.name:  # a re-plan before the first fit: the take-off prior
                 assert m.params == model.params
                 continue
-            if with_classes:
+            if photos >= after * model.n_classes:
                 assert any(m is other for other in learned)
                 continue
             p = MRFParameters.from_model(m)
@@ -412,8 +414,8 @@ def test_bad_survey_settings():
         Survey(keep_edges="maybe")
     with pytest.raises(fs.InputError, match="edge_weight"):
         Survey(edge_weights=(-1.0,))
-    with pytest.raises(fs.InputError, match="plan_with_learned_classes must be True or False"):
-        Survey(plan_with_learned_classes="sometimes")
+    with pytest.raises(fs.InputError, match="learned_classes_after must be a number >= 0"):
+        Survey(learned_classes_after=-1)
 
 
 def test_updated_coverage_values_match_a_fresh_computation(field):

@@ -145,14 +145,15 @@ class Survey(StrategyBase):
         field's margins (the outer two plots) at least as well as that design: pests and weeds
         often come in from the margins, and a coverage objective that counts every plot alike
         under-photographs them (a photo there informs fewer plots).
-    plan_with_learned_classes : bool
-        When the mission learns its prior, whether the re-plans also take the learned class
-        potentials (False: the re-estimated couplings with the take-off prior's class
-        potentials; the map takes every learned parameter either way). From the ~10 photos of
+    learned_classes_after : float
+        When the mission learns its prior, the re-plans take the learned class potentials only
+        once this many photos per class are in (K = 4: 32); before that they take the learned
+        couplings with the take-off prior's class potentials (the map takes every learned
+        parameter either way). 0: always the learned ones; ``inf``: never. From the ~10 photos of
         a 20 kJ mission's design half the learned potentials are mostly noise (up to 0.66 on
         fields whose truth is 0), and the coverage objective sends the photos wherever the
-        model is unsure, so the noise moves the plan: on 50 M2 fields without them the learned
-        mission mapped +0.009 (20 kJ) and +0.006 (60 kJ) better (``docs/learning.md``).
+        model is unsure, so the noise moves the plan; with more photos they are worth planning
+        on (``docs/learning.md``).
     """
 
     name = "survey"
@@ -161,7 +162,7 @@ class Survey(StrategyBase):
                  replan_every: int = 8, max_replans: int = 6, surprise: float = 1.0, samples: int = 16,
                  learning_share: float = 0.5, beat_design_by: float = 1.0,
                  edge_weights: tuple[float, ...] = (1.0, 1.5), keep_edges: bool = True,
-                 plan_with_learned_classes: bool = False):
+                 learned_classes_after: float = 8.0):
         self.shares = tuple(check_number(s, "share", minimum=0.0, maximum=1.0) for s in shares)
         if not self.shares:
             raise InputError("survey needs at least one design share")
@@ -182,7 +183,8 @@ class Survey(StrategyBase):
         if not self.edge_weights:
             raise InputError("survey needs at least one edge weight (1.0: the plain objective)")
         self.keep_edges = check_bool(keep_edges, "keep_edges")
-        self.plan_with_learned_classes = check_bool(plan_with_learned_classes, "plan_with_learned_classes")
+        self.learned_classes_after = check_number(learned_classes_after, "learned_classes_after", minimum=0.0,
+                                                  allow_inf=True)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, view: MissionView) -> None:
@@ -288,7 +290,8 @@ class Survey(StrategyBase):
         assert self.choice_ is not None
         if self.choice_.objective is None:  # the design alone: nothing to re-plan
             return committed
-        if view.learning and not self.plan_with_learned_classes:
+        photos = len(view.posterior.observed) + len(view.posterior.likelihoods)
+        if view.learning and photos < self.learned_classes_after * view.model.n_classes:
             view = self._planning_view(view)
         post = view.posterior
         prev = getattr(self, "values_", None)
@@ -310,7 +313,7 @@ class Survey(StrategyBase):
     def _planning_view(self, view: MissionView) -> MissionView:
         """The view the re-plans of a learning mission see: the learned couplings with the
         take-off prior's class potentials, and the beliefs under that model (see
-        ``plan_with_learned_classes``)."""
+        ``learned_classes_after``)."""
         learned = view.model
         if learned is self.take_off_model_:
             return view
