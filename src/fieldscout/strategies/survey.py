@@ -290,8 +290,7 @@ class Survey(StrategyBase):
         assert self.choice_ is not None
         if self.choice_.objective is None:  # the design alone: nothing to re-plan
             return committed
-        photos = len(view.posterior.observed) + len(view.posterior.likelihoods)
-        if view.learning and photos < self.learned_classes_after * view.model.n_classes:
+        if view.learning and len(view.observations) < self.learned_classes_after * view.model.n_classes:
             view = self._planning_view(view)
         post = view.posterior
         prev = getattr(self, "values_", None)
