@@ -130,8 +130,9 @@ def _add_flight_args(p: argparse.ArgumentParser, cost_help: str) -> None:
     from .costs import COST_MODELS
     from .strategies import DEFAULT_STRATEGY, STRATEGIES
 
-    p.add_argument("--strategy", choices=list(STRATEGIES), default=DEFAULT_STRATEGY,
-                   help=f"how plots are chosen (default {DEFAULT_STRATEGY})")
+    p.add_argument("--strategy", type=_strategy_spec, default=DEFAULT_STRATEGY, metavar="NAME[(KEY=VALUE,...)]",
+                   help=f"how plots are chosen: one of {', '.join(STRATEGIES)}, optionally with its settings, "
+                        f"e.g. \"survey(replan_every=2)\" (default {DEFAULT_STRATEGY})")
     p.add_argument("--cost-model", choices=list(COST_MODELS), default="paper",
                    help=cost_help)
     p.add_argument("--budget", type=_nonneg_float, default=None,
@@ -338,10 +339,27 @@ def _mission_flags(args: argparse.Namespace) -> dict[str, Any]:
     return {k: getattr(args, k) for k in _MISSION_FLAGS}
 
 
-def _strategy_options(args: argparse.Namespace) -> dict[str, Any]:
-    if args.strategy == "replanning":
-        return {"n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner}
-    return {}
+def _strategy_spec(text: str) -> str:
+    """argparse type of ``--strategy``: a strategy's name, optionally with its settings."""
+    from .strategies import parse_strategy_spec
+
+    try:
+        parse_strategy_spec(text)
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def _strategy_name_options(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
+    """The strategy's name and settings: those in ``--strategy NAME(...)``, then the replanning flags
+    for the settings the spec leaves out."""
+    from .strategies import parse_strategy_spec
+
+    name, options = parse_strategy_spec(args.strategy)
+    if name == "replanning":
+        flags = {"n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner}
+        options = {**flags, **options}
+    return name, options
 
 
 def _resume_flags(out: Path, args: argparse.Namespace):
@@ -420,7 +438,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     if contents is not None:
         mission = Mission.from_config(contents.header["mission"])
     else:
-        mission = Mission(args.strategy, _strategy_options(args), args.cost_model, args.budget, args.seed,
+        mission = Mission(*_strategy_name_options(args), args.cost_model, args.budget, args.seed,
                           launch=_launch_plot(args.launch, model), sampling_limit=args.sampling_limit,
                           learn=bool(args.learn))
     sensor = None
@@ -553,7 +571,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         mission = Mission.from_config(contents.header["mission"])
     else:  # a live vehicle keeps the way home whatever the model: so must the plans
         cm = get_cost_model(args.cost_model).with_return_reserve()
-        mission = Mission(args.strategy, _strategy_options(args), cm, args.budget, args.seed,
+        mission = Mission(*_strategy_name_options(args), cm, args.budget, args.seed,
                           sampling_limit=args.sampling_limit, learn=bool(args.learn))
     sensor = None
     if kind == "sim":

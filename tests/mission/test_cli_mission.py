@@ -90,6 +90,9 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
         ("--resume", "empty"),
         ("--resume", "badjournal"),
         ("--sampling-limit", "2"),
+        ("--strategy", "survey(replan_evry=2)"),
+        ("--strategy", "survey(replan_every=0)"),
+        ("--strategy", "survey(replan_every=2"),
     ]
     for args in cases:
         out = cli(*args, cwd=tmp_path)
@@ -178,3 +181,26 @@ def test_launch_flag(tmp_path):
         out = cli("--strategy", "lattice", *bad, "--out", "bad", cwd=tmp_path)
         assert out.returncode == 2 and says in out.stderr and "Traceback" not in out.stderr, out.stderr
         assert not (tmp_path / "bad").exists()
+
+
+def test_a_strategy_flies_with_the_settings_given_on_the_command_line(tmp_path):
+    """``--strategy NAME(key=value)`` as in campaigns: the settings reach the strategy, the summary
+    and the journal records them, and a resumed mission keeps them."""
+    args = ["--rows", "8", "--cols", "10", "--cost-model", "energy", "--budget", "20000", "--seed", "1"]
+    runs = {}
+    for name, spec in (("default", "survey"), ("often", "survey(replan_every=1,max_replans=40)")):
+        out = cli(*args, "--strategy", spec, "--out", name, cwd=tmp_path)
+        assert out.returncode == 0, out.stderr
+        runs[name] = json.loads((tmp_path / name / "summary.json").read_text())
+    assert runs["default"]["strategy_options"] == {}
+    assert runs["often"]["strategy"] == "survey"
+    assert runs["often"]["strategy_options"] == {"replan_every": 1, "max_replans": 40}
+    assert runs["often"]["replans"] > runs["default"]["replans"]
+    header = json.loads((tmp_path / "often" / "journal.jsonl").read_text().splitlines()[0])
+    assert header["mission"]["strategy_options"] == {"replan_every": 1, "max_replans": 40}
+    # the replanning flags fill in what a spec leaves out; the spec wins where both speak
+    out = cli("--rows", "8", "--cols", "10", "--budget", "300", "--strategy", "replanning(n_goals=3)",
+              "--n-goals", "7", "--threshold-per-goal", "0.5", "--out", "paper", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    options = json.loads((tmp_path / "paper" / "summary.json").read_text())["strategy_options"]
+    assert options["n_goals"] == 3 and options["threshold_per_goal"] == 0.5

@@ -320,6 +320,7 @@ class Mission:
         decisions = clock.decisions
         summary: dict[str, Any] = {
             "strategy": strategy.name,
+            "strategy_options": dict(self.strategy_options),
             "model": k.initial_model.name,
             "cost_model": cm.name,
             "budget": self.budget,
