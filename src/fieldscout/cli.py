@@ -1059,7 +1059,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"fieldscout: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"fieldscout: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"fieldscout: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except MemoryError:
         print("fieldscout: error: out of memory (the input is too large for this machine)", file=sys.stderr)

@@ -100,6 +100,8 @@ def test_bad_fly_flags_are_one_line_exit_2(folder):
          "EPSG:999999"),
         ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "sim:truth.npy", "--autopilot",
          "inav"),
+        ("fly", "--connect", "bogus:xx", "--field", "f.geojson", "--camera", "sim:truth.npy"),  # pymavlink's parse
+        ("fly", "--connect", "udp:999.1.1.1:14550", "--field", "f.geojson", "--camera", "sim:truth.npy"),
         ("mission", "--fence-margin", "-1"),
         ("mission", "--return", "hover"),
     ]
@@ -107,6 +109,8 @@ def test_bad_fly_flags_are_one_line_exit_2(folder):
         out = cli(*args, cwd=folder, timeout=120)
         lines = [x for x in out.stderr.strip().splitlines() if x.strip()]
         assert out.returncode == 2 and len(lines) == 1 and "error" in lines[0], (args, out.stderr)
+        if args[1] == "--connect" and not args[2].startswith("udp:127"):
+            assert args[2] in lines[0] and "link" in lines[0], lines[0]  # it names the link it could not open
 
 
 def test_mission_writes_files_for_the_autopilot_asked_for(folder):

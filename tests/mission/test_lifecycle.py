@@ -209,6 +209,9 @@ def test_a_learned_mission_resumes_with_exactly_the_same_priors(small, tmp_path)
     assert all(r["prior"]["name"] == "learned" for r in contents.priors)
     assert full.summary["prior"] == contents.priors[-1]["prior"] and full.summary["learn"] is True
     assert sum(row["prior"] is not None for row in full.trace) >= len(contents.priors) - 1
+    # the end-of-flight re-estimation: the trace's last row is the map as landed, as in the summary
+    assert contents.priors[-1]["final"]
+    assert full.trace[-1]["prior"] == full.summary["prior"] and full.trace[-1]["ces"] == full.summary["ces"]
     for cut in (len(contents.observations) // 3, len(contents.observations) - 1):
         part = type(contents)(contents.header, contents.observations[:cut],
                               [p for p in contents.plans if p["step"] < cut],

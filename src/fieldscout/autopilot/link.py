@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..errors import InputError
+
 __all__ = ["mavlink2_connection"]
 
 
@@ -34,7 +36,12 @@ def mavlink2_connection(address: str, *, source_system: int, source_component: i
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import ardupilotmega as v2
 
-    conn = mavutil.mavlink_connection(address, source_system=source_system, source_component=source_component)
+    try:
+        conn = mavutil.mavlink_connection(address, source_system=source_system, source_component=source_component)
+    except (ValueError, OSError) as exc:  # pymavlink parses the address as it opens it
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise InputError(f"cannot open the MAVLink link {address!r}: {reason} (expected e.g. udpin:0.0.0.0:14550, "
+                         "udpout:HOST:PORT, tcp:HOST:PORT or a serial device)") from None
     if conn.WIRE_PROTOCOL_VERSION != "2.0":
         old = conn.mav
         conn.mav = v2.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
