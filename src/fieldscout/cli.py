@@ -388,6 +388,28 @@ def _refuse_links(out: Path, names: Sequence[str]) -> None:
             raise InputError(f"{out / name} is a symbolic link; fieldscout does not write through links")
 
 
+def _refuse_replacing_another_mission(out: Path, flags: dict[str, Any]) -> None:
+    """A finished mission in ``out`` is replaced only by the same mission (the same command gives
+    the same flight) or with ``--force``; a summary.json without a journal is not ours to replace."""
+    import json
+
+    summary, journal = out / "summary.json", out / "journal.jsonl"
+    if not summary.exists():
+        return
+    if not journal.exists():
+        raise InputError(f"{summary} is not a fieldscout mission's (no journal.jsonl beside it): choose another "
+                         "--out, or pass --force to replace it")
+    with open(journal, encoding="utf-8") as fh:
+        first = fh.readline()
+    try:
+        recorded = json.loads(first).get("cli")
+    except (ValueError, AttributeError):
+        recorded = None
+    if json.dumps(recorded, sort_keys=True) != json.dumps(json.loads(json.dumps(flags)), sort_keys=True):
+        raise InputError(f"{out} holds a finished mission flown with other settings: choose another --out, "
+                         "or pass --force to replace it")
+
+
 def _cmd_mission(args: argparse.Namespace) -> int:
     import json
 
@@ -448,6 +470,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     if model.grid.n_plots > 100_000:
         print(f"fieldscout: {model.grid.n_plots:,} plots; the first plan of a field this large takes a while",
               file=sys.stderr)
+    if contents is None and not args.force:
+        _refuse_replacing_another_mission(out, _mission_flags(args))
     _refuse_links(out, MISSION_OUTPUTS)
     with FolderLock(out, "mission folder"):
         if contents is None:
@@ -934,7 +958,8 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--bearing", type=_any_float, default=None,
                    help="with --field: tillage direction, degrees from north (default: the longest edge)")
     m.add_argument("--resume", metavar="DIR", help="resume the interrupted mission journaled in DIR")
-    m.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
+    m.add_argument("--force", action="store_true",
+                   help="start over even if --out holds an unfinished mission or a finished one with other settings")
     _add_autopilot_args(m)
     m.set_defaults(func=_cmd_mission, truth_source=None, truth_mask=None)
 

@@ -105,10 +105,25 @@ def test_a_bad_setting_leaves_a_finished_mission_untouched(tmp_path):
     ok = cli("--strategy", "lattice", "--out", "done", cwd=tmp_path)
     assert ok.returncode == 0, ok.stderr
     before = {p.name: p.read_bytes() for p in (tmp_path / "done").iterdir()}
-    for bad in (["--noise", "1.5"], ["--sampling-limit", "0"], ["--budget", "-1"]):
+    for bad in (["--noise", "1.5"], ["--sampling-limit", "0"], ["--budget", "-1"],
+                ["--budget", "300"]):  # valid, but another mission: it would replace this one
         out = cli("--strategy", "lattice", "--out", "done", *bad, cwd=tmp_path)
         assert out.returncode == 2, (bad, out.stderr)
+    assert "other settings" in out.stderr and "--force" in out.stderr
     assert {p.name: p.read_bytes() for p in (tmp_path / "done").iterdir()} == before
+    again = cli("--strategy", "lattice", "--out", "done", cwd=tmp_path)  # the same mission may fly again
+    assert again.returncode == 0, again.stderr
+    timing = ("_s", "_ms_median", "_ms_max")
+    was, now = ({k: v for k, v in json.loads(b).items() if not k.endswith(timing)}
+                for b in (before["summary.json"], (tmp_path / "done" / "summary.json").read_bytes()))
+    assert now == was
+    forced = cli("--strategy", "lattice", "--out", "done", "--budget", "300", "--force", cwd=tmp_path)
+    assert forced.returncode == 0 and json.loads((tmp_path / "done" / "summary.json").read_text())["budget"] == 300
+    # a summary.json that no mission journal explains is somebody else's
+    (tmp_path / "theirs").mkdir()
+    (tmp_path / "theirs" / "summary.json").write_text("precious")
+    out = cli("--out", "theirs", cwd=tmp_path)
+    assert out.returncode == 2 and (tmp_path / "theirs" / "summary.json").read_text() == "precious"
 
 
 def test_a_cold_numba_cache_is_compile_time_not_decision_time(tmp_path):
