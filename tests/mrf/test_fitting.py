@@ -3,6 +3,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import fieldscout as fs
 from fieldscout.errors import InputError
@@ -412,3 +414,45 @@ def test_bad_input_raises_input_error(kwargs, needle):
 def test_bad_full_maps_raise_input_error(field, needle):
     with pytest.raises(InputError, match=needle):
         fit_full_map(fs.FieldGrid(4, 5), field, n_classes=3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 30), min_size=2, max_size=6).filter(lambda c: sum(c) > 0))
+def test_the_decreasing_rate_matches_the_counts_mean_class(counts):
+    from fieldscout.mrf.fitting import _decreasing_rate
+
+    c = np.asarray(counts, dtype=float)
+    classes = np.arange(c.size)
+    lam = _decreasing_rate(c)
+    assert lam >= 0
+    target = c @ classes / c.sum()
+    if target >= (c.size - 1) / 2:
+        assert lam == 0
+    else:
+        p = np.exp(-lam * classes)
+        assert p @ classes / p.sum() == pytest.approx(target, abs=1e-9)
+
+
+def test_the_class_potentials_shrink_toward_a_decreasing_profile_only_on_zero_heavy_photos():
+    from fieldscout.mrf.fitting import _decreasing_centre
+
+    for counts in ([1, 4, 4, 1], [4, 3, 3], [3, 4, 2, 1], [0, 0, 0, 0]):  # middle-heavy, even, not zero-led
+        assert not _decreasing_centre(np.asarray(counts, dtype=float), 2.0).any(), counts
+    for counts in ([8, 2, 0], [4, 4, 2, 0], [12, 3, 1, 0, 0]):
+        centre = _decreasing_centre(np.asarray(counts, dtype=float), 2.0)
+        assert centre[0] == 0 and np.all(np.diff(centre) < 0), (counts, centre)
+
+
+def test_a_zero_heavy_strip_is_not_painted_with_the_middle_class():
+    """Stop 24: 8 photos of class 0 along one row and 2 of class 1 in another. Shrunk toward equal
+    potentials at the strong along-row coupling those photos suggest, the linear form's free field
+    was 64 % class 1 and the map painted class 1 on 80 of 96 plots."""
+    grid = fs.FieldGrid(12, 8)
+    start = fs.mrf.m1(grid, n_classes=3)
+    photos = {11 * 8 + c: 0 for c in range(8)} | {9 * 8: 1, 9 * 8 + 1: 1}
+    painted = {}
+    for decreasing in (True, False):
+        res = fit_parameters(start, photos, prior=ParameterPrior(decreasing_classes=decreasing))
+        painted[decreasing] = np.bincount(res.model.posterior(photos).map(), minlength=3)
+    assert painted[True][0] >= 0.9 * grid.n_plots
+    assert painted[False][1] > painted[False][0]  # what the equal-potential centre did

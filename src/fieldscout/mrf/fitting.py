@@ -183,6 +183,11 @@ class ParameterPrior:
     * Class potentials: ``class_pseudo_counts`` pseudo-photos per class on the independent-plot
       class frequencies ``softmax(log_unary)`` (a symmetric Dirichlet), shrinking toward equal
       class potentials.
+    * ``decreasing_classes`` (the linear form): the class potentials are shrunk toward equal
+      potentials, which in the linear form favour the middle classes; where the photos' commonest
+      class is the lowest and a decreasing profile of frequencies explains them better than
+      equal ones (:func:`_decreasing_centre`), they are shrunk toward that profile instead (a
+      zero-heavy field read from ~10 photos otherwise got painted with a middle class).
     * ``exclude_ordered``: couplings at which the free BP of the model orders (several fixed
       points, in each of which one class takes the whole field, or one in which a class takes
       more than three quarters of it: the linear form's middle class with an odd K) are
@@ -201,6 +206,7 @@ class ParameterPrior:
     class_pseudo_counts: float = 2.0
     unequal_classes_prob: float = 0.5
     exclude_ordered: bool = True
+    decreasing_classes: bool = True
 
     def __post_init__(self) -> None:
         for name in ("beta", "coupling_sd", "anisotropy_sd"):
@@ -217,6 +223,7 @@ class ParameterPrior:
             raise InputError(f"prior unequal_classes_prob must lie in (0, 1], got {q!r}")
         object.__setattr__(self, "unequal_classes_prob", q)
         object.__setattr__(self, "exclude_ordered", bool(self.exclude_ordered))
+        object.__setattr__(self, "decreasing_classes", bool(self.decreasing_classes))
 
     def log_density(self, z: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
         """Log prior (up to a constant), its gradient and Hessian in ``z = (u_1.., log bt, log bo)``."""
@@ -644,6 +651,51 @@ def _bethe_side(layout: _Layout, u: NDArray, evidence: _Evidence, msgs: NDArray,
     return float(value), counts
 
 
+def _decreasing_rate(counts: NDArray) -> float:
+    """The rate ``lam >= 0`` of the class frequencies ``p_k ~ exp(-lam k)`` whose mean class is
+    that of ``counts`` (0 where their mean class is the middle one or above)."""
+    k = counts.size
+    classes = np.arange(k)
+    target = float(counts @ classes / counts.sum())
+    if target >= (k - 1) / 2:
+        return 0.0
+    lo, hi = 0.0, 50.0  # the mean class falls monotonically with lam: bisection
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        p = np.exp(-mid * classes)
+        if float(p @ classes / p.sum()) > target:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _decreasing_centre(photos: NDArray, pseudo_counts: float) -> NDArray:
+    """Where the class potentials shrink to: equal potentials (zeros), or ``u_k = -w lam k``.
+
+    ``photos`` are the photos' class counts (soft ones as their normalised likelihoods). Only
+    where the lowest class is (one of) the commonest among them: the decreasing profile ``p_k ~
+    exp(-lam k)`` with their mean class (pseudo-counts added) is weighed against equal
+    frequencies by the photos' likelihood as independent plots, less half a log of the photo
+    count for its one rate (BIC); its weight ``w`` is that odds' probability, and below 1/2 the
+    centre stays at 0. Independent plots: at the weakest grid coupling the class potentials are
+    the frequencies (stage 1).
+    """
+    k = photos.size
+    centre = np.zeros(k)
+    n = float(photos.sum())
+    if n <= 0 or photos[0] < photos.max() - 1e-9:
+        return centre
+    lam = _decreasing_rate(photos + pseudo_counts)
+    p = np.exp(-lam * np.arange(k))
+    p /= p.sum()
+    odds = float(photos @ np.log(p * k)) - 0.5 * math.log(max(n, 1.0))
+    w = 1.0 / (1.0 + math.exp(-odds))
+    if w > 0.5:
+        centre = -w * lam * np.arange(k, dtype=np.float64)
+    return centre
+
+
 def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tuple, previous: _GridState | None,
                      key: tuple, betas: NDArray, side: Any) -> tuple[NDArray, NDArray, _GridState]:
     """Log-likelihood of the photos at each grid coupling, for uniform classes and for ``u1``.
@@ -927,7 +979,9 @@ def fit_parameters(
        factor); the posterior over grid and hypothesis gives the couplings (its mode on a grid
        :data:`REFINE` times finer, or the posterior mean of ``log beta``) and the probability
        ``w`` that the classes are not uniform;
-    3. the class potentials refitted at those couplings as in 1 and multiplied by ``w``.
+    3. the class potentials refitted at those couplings as in 1 and shrunk toward their centre by
+       ``w`` (``centre + w (u - centre)``): equal potentials, or on zero-heavy photos a
+       decreasing profile (``ParameterPrior.decreasing_classes``).
 
     BP marginals are accurate where Bethe free-energy differences are not: the Bethe
     evidence of photos grows with the coupling (by 2 nats for 12 photos at beta = 3 on a
@@ -1122,7 +1176,10 @@ def fit_parameters(
                                                           _kept(kept, "bethe_hessian", (k - 1, k - 1)))
             steps += more
             fit_unary = np.concatenate([[0.0], z[:k - 1]])
-        z[:k - 1] *= learn
+        centre = np.zeros(k)
+        if prior.decreasing_classes and start.pair_form == "linear" and seq:
+            centre = _decreasing_centre(np.sum([np.asarray(v) / sum(v) for _, v in seq], axis=0), alpha)
+        z[:k - 1] = centre[1:] + learn * (z[:k - 1] - centre[1:])
     params = MRFParameters._from_z(z, start.pair_form)
     sides = (bethe.free, bethe.clamped, ref.free, ref.clamped, grid_side)
     converged = converged and all(side.converged for side in sides)
