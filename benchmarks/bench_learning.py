@@ -9,6 +9,8 @@
   points: after every photo from the 10th on, the learned map against the better user baseline
   on the same photos (commonest class of the photos, nearest neighbour), and from 60 photos on
   (60 kJ) against the share of the whole field's commonest class.
+* Zero-heavy synthetic fields (``--cases zeroheavy``, not in the default set): the same rule
+  on 2-5 classes with 73-97 % zeros, and a 3-class field with equal class potentials.
 * Cost: one re-estimation on 17 x 25 with 60 photos (target <= 50 ms) and a whole learned
   mission's CPU against the same mission without learning (target <= 2x): in the synthetic case
   the missions share a worker process (a campaign's way: the fixed prior's take-off plan is made
@@ -34,7 +36,7 @@ import fieldscout as fs
 from fieldscout.baselines import baseline_curves, true_commonest_share
 from fieldscout.fields import builtin
 from fieldscout.mission import run_mission
-from fieldscout.mrf.fitting import fit_parameters
+from fieldscout.mrf.fitting import MRFParameters, fit_parameters
 
 FIELD_SEED = 90_210
 STRATEGY = "survey"
@@ -120,6 +122,53 @@ def real(pool: ProcessPoolExecutor) -> None:
                       f"(target > 0)", flush=True)
 
 
+#: Zero-heavy synthetic fields (stop 24's draws): rows, cols, class potentials, beta_t, beta_o, pair form.
+ZERO_HEAVY = {
+    "3 classes, 91 % zeros": (20, 20, (0.0, -1.76, -2.4), 0.8, 0.8, "linear"),
+    "3 classes, 97 % zeros": (25, 16, (0.0, -2.24, -2.8), 1.2, 1.2, "linear"),
+    "3 classes, equal potentials": (20, 20, (0.0, 0.0, 0.0), 1.5, 1.5, "linear"),
+    "60 x 8 Potts strip, 92 % zeros": (60, 8, (0.0, -1.3, -1.75), 0.9, 0.3, "potts"),
+    "5 classes, 73 % zeros": (20, 20, (0.0, -1.2, -1.8, -2.4, -3.0), 0.8, 0.8, "linear"),
+    "4 classes, 83 % zeros, beta 1.8": (24, 18, (0.0, -0.7, -1.4, -1.75), 1.8, 1.8, "linear"),
+    "2 classes, 91 % zeros": (20, 20, (0.0, -0.84), 1.0, 1.0, "linear"),
+}
+ZERO_HEAVY_SEED = 4242
+
+
+def _zero_heavy(job: tuple) -> tuple[np.ndarray, np.ndarray]:
+    case, index, launch, budget = job
+    rows, cols, u, bt, bo, form = ZERO_HEAVY[case]
+    grid = fs.FieldGrid(rows, cols)
+    truth = MRFParameters(u, bt, bo, form).build(grid).sample(4, seed=ZERO_HEAVY_SEED)[index].astype(np.int64)
+    k = len(u)
+    res = run_mission(truth, fs.mrf.m1(grid, n_classes=k), STRATEGY, "energy", budget, launch=launch, learn=True)
+    base = baseline_curves(grid, res.path, [r["observed"] for r in res.trace], truth, k)
+    better = np.maximum(base["commonest_ces"][1:], base["nn_ces"][1:])
+    return np.array([r["ces"] for r in res.trace]), better
+
+
+def zero_heavy(pool: ProcessPoolExecutor) -> None:
+    """The real-field rule (map >= the better user baseline from 10 photos on) on synthetic
+    zero-heavy fields: 4 fields per case, 5 launch points, learning from uniform classes."""
+    print("\n## Zero-heavy synthetic fields, learning survey, 4 fields x 5 launches (worst field)")
+    for budget in (60_000.0, 20_000.0):
+        for case, (rows, cols, *_rest) in ZERO_HEAVY.items():
+            jobs = [(case, f, launch, budget) for f in range(4) for launch in _corners((rows, cols))]
+            runs = list(pool.map(_zero_heavy, jobs))
+            worst, finals = [], []
+            for f in range(4):
+                mine = runs[5 * f:5 * f + 5]
+                n_min = min(len(c) for c, _ in mine)
+                if n_min < 10:
+                    continue
+                margin = np.mean([c[9:n_min] - b[9:n_min] for c, b in mine], axis=0)
+                worst.append(margin.min())
+                finals.append(np.mean([c[-1] for c, _ in mine]))
+            print(f"{budget / 1000:g} kJ, {case}: worst field's minimum margin from 10 photos {min(worst):+.3f} "
+                  f"(target >= 0: {'met' if min(worst) >= 0 else 'MISSED'}); mean final CES {np.mean(finals):.4f}",
+                  flush=True)
+
+
 _ALONE = """
 import sys, time
 import fieldscout as fs
@@ -196,6 +245,8 @@ def main() -> None:
             real(pool)
         if "synthetic" in cases:
             synthetic(pool, n)
+        if "zeroheavy" in cases:
+            zero_heavy(pool)
     if "cost" in cases:
         cost()
     if "alone" in cases:

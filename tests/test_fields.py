@@ -201,6 +201,11 @@ def test_xy_samples_binned_by_mean_with_unsampled_cells_unknown(tmp_path):
     assert t.values[0][0, 0] == 3.0  # two samples in the first cell: their mean
     assert t.mask[0].tolist() == [[True, False, True], [False, False, False], [True, False, False]]
     assert t.provenance["combine"] == "mean" and t.provenance["plots_combined"] == 1
+    assert t.plot_width_m == t.plot_length_m == 3.0  # the cells are the plots the field is flown on
+    wide = import_table(write(tmp_path, text), xy=("x", "y"), cell=(4, 6), plot_length_m=4, classes=2, thresholds=[3])
+    assert (wide.plot_length_m, wide.plot_width_m) == (4.0, 6.0)
+    with pytest.raises(InputError, match=r"plot width .* 5 m but the samples are binned on 6 m"):
+        import_table(write(tmp_path, text), xy=("x", "y"), cell=(4, 6), plot_width_m=5, classes=2, thresholds=[3])
     rect = import_table(write(tmp_path, text), xy=("x", "y"), plot_length_m=15, plot_width_m=1.8, classes=2,
                         thresholds=[3])
     assert rect.shape == (4, 1) and rect.plot_length_m == 15 and rect.plot_width_m == 1.8
@@ -420,11 +425,24 @@ def test_import_table_cli_happy_paths(tmp_path):
     # the stored K is used or refused: 2 classes flown with the default 4 would score wrongly
     write(tmp_path, grid_table([[0, 1, 2], [3, 0, 1]]), "k2.csv")
     assert run_cli("import-table", "k2.csv", "--classes", "2", "--out", "k2.npz", cwd=tmp_path).returncode == 0
-    refused = run_cli("show", "k2.npz", "--out", "k2.png", cwd=tmp_path)
+    refused = run_cli("show", "k2.npz", "--classes", "4", "--out", "k2.png", cwd=tmp_path)
     assert refused.returncode == 2 and "stored with K = 2 classes" in refused.stderr
     assert "pass --classes 2" in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
-    shown = run_cli("show", "k2.npz", "--classes", "2", "--out", "k2.png", cwd=tmp_path)
+    for given in ([], ["--classes", "2"]):  # show takes the stored K
+        shown = run_cli("show", "k2.npz", *given, "--out", "k2.png", cwd=tmp_path)
+        assert shown.returncode == 0, shown.stderr
+
+
+def test_show_draws_a_field_on_its_stored_plots(tmp_path):
+    import matplotlib.image
+
+    assert run_cli("import-table", "--builtin", "weeds", "--out", "w.npz", cwd=tmp_path).returncode == 0
+    shown = run_cli("show", "w.npz", "--out", "w.png", cwd=tmp_path)
     assert shown.returncode == 0, shown.stderr
+    height, width = matplotlib.image.imread(tmp_path / "w.png").shape[:2]
+    assert width > height  # 10 plots of 15 m by 67 of 1.8 m: 150 m x 121 m, wider than tall
+    refused = run_cli("show", "w.npz", "--plot-length", "3", "--out", "x.png", cwd=tmp_path)
+    assert refused.returncode == 2 and "stored" in refused.stderr and not (tmp_path / "x.png").exists()
 
 
 def test_import_table_cli_bad_input_is_one_line_and_status_2(tmp_path):

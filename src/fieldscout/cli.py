@@ -266,18 +266,23 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
+    from .fields import load_truth
     from .plotting import plot_class_map
 
-    fields = load_fields(args.fields, args.classes)
-    if not 0 <= args.index < len(fields):
-        raise InputError(f"--index {args.index} is outside 0..{len(fields) - 1} for {args.fields}")
-    field = fields[args.index]
-    k = args.classes
+    stored = Path(args.fields).suffix.lower() == ".npz"  # a .npz brings its K, mask and plot sizes
+    truth = load_truth(args.fields, 4 if args.classes is None and not stored else args.classes)
+    _use_stored_plot_sizes(args, str(args.fields), truth.plot_width_m, truth.plot_length_m)
+    if not 0 <= args.index < truth.classes.shape[0]:
+        raise InputError(f"--index {args.index} is outside 0..{truth.classes.shape[0] - 1} for {args.fields}")
+    field = np.asarray(truth.classes[args.index])
+    masks = np.asarray(truth.mask).reshape(-1, *field.shape)
+    mask = masks[args.index if masks.shape[0] > 1 else 0]
     rows, cols = field.shape
-    grid = FieldGrid(rows, cols, args.plot_size, args.plot_length)
+    grid = FieldGrid(rows, cols, 3.0 if args.plot_size is None else args.plot_size, args.plot_length)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    plot_class_map(field, grid, k, out, title=f"{Path(args.fields).name} [{args.index}]")
+    plot_class_map(np.where(mask, field, 0), grid, truth.n_classes, out,
+                   title=f"{Path(args.fields).name} [{args.index}]", mask=None if mask.all() else mask)
     print(f"wrote {out}")
     return 0
 
@@ -925,15 +930,16 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", default="fields.npy", help="output .npy (default fields.npy)")
     g.set_defaults(func=_cmd_generate)
 
-    s = sub.add_parser("show", help="draw one field of a .npy file as a PNG")
-    s.add_argument("fields", help=".npy file of fields, shape (count, rows, cols)")
+    s = sub.add_parser("show", help="draw one field of a truth file (.npz, or a .npy of fields) as a PNG")
+    s.add_argument("fields", help="truth .npz (import-table) or .npy of fields, shape (count, rows, cols)")
     s.add_argument("--index", type=_nonneg_int, default=0, help="which field (default 0)")
-    s.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=4,
-                   help="abundance classes K (default 4)")
-    s.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=3.0,
-                   help="plot side in metres; with --plot-length, the width across the rows (default 3)")
+    s.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=None,
+                   help="abundance classes K (default: the K stored with the file, else 4)")
+    s.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=None,
+                   help="plot side in metres; with --plot-length, the width across the rows (default: the size "
+                        "stored with the file, else 3)")
     s.add_argument("--plot-length", type=_positive_float, default=None,
-                   help="plot length along the rows, metres (default: --plot-size, square plots)")
+                   help="plot length along the rows, metres (default: the stored length, else --plot-size)")
     s.add_argument("--out", default="field.png", help="output PNG (default field.png)")
     s.set_defaults(func=_cmd_show)
 
@@ -943,7 +949,8 @@ def make_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("mission", help="fly a (simulated) field and map it (default: the paper's setting)")
     _add_model_args(m)
     _add_prior_args(m)
-    m.add_argument("--truth", help=".npy of fields to fly over (default: sample one from the model)")
+    m.add_argument("--truth", help="truth field to fly over: a .npz (import-table) or a .npy of fields (default: "
+                   "sample one from the model)")
     m.add_argument("--index", type=_nonneg_int, default=0, help="which field of --truth (default 0)")
     _add_flight_args(m, cost_help="paper: grid moves, budget in metres; energy: straight flight, joules "
                      "(default paper)")
@@ -953,7 +960,8 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--noise", type=_error_rate, default=0.0,
                    help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
     m.add_argument("--out", default="fieldscout-out", help="output folder (default ./fieldscout-out)")
-    m.add_argument("--field", help="field boundary (GeoJSON, KML or .shp): fly a real field's grid; also writes "
+    m.add_argument("--field", help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf): fly a real "
+                   "field's grid; also writes "
                    "map.tif, map.geojson, mission.plan and mission.waypoints")
     m.add_argument("--bearing", type=_any_float, default=None,
                    help="with --field: tillage direction, degrees from north (default: the longest edge)")
@@ -1017,7 +1025,8 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--strategies", default=",".join(STRATEGIES),
                    help="comma-separated strategy specs, NAME or NAME(key=value,...), e.g. "
                    "\"lattice(rule=densest-whole),replanning(n_goals=21),random\" (default: all, default options)")
-    c.add_argument("--cost-model", choices=list(COST_MODELS), default="paper")
+    c.add_argument("--cost-model", choices=list(COST_MODELS), default="paper",
+                   help="paper: grid moves, budget in metres; energy: straight flight, joules (default paper)")
     c.add_argument("--budget", type=_nonneg_float, default=None, help="flight budget (default 4500 m / 60000 J)")
     c.add_argument("--budgets", default=None, metavar="B1,B2,...",
                    help="several budgets, each flown as its own mission (e.g. 600,1000,1500,4500)")

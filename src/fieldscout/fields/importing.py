@@ -10,6 +10,7 @@ surveyed plots and return :class:`~fieldscout.fields.TruthFields`.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -215,6 +216,12 @@ def import_table(
         prov["map"] = vmap
     if xy is not None:
         cx, cy = _cell(cell, plot_length_m, plot_width_m)
+        for given, binned, flag in ((plot_length_m, cx, "plot length (along x)"), (plot_width_m, cy,
+                                                                                   "plot width (along y)")):
+            if given is not None and not math.isclose(float(given), binned):
+                raise InputError(f"the {flag} is {float(given):g} m but the samples are binned on {binned:g} m "
+                                 "cells: give one of the two, or the same size")
+        plot_length_m, plot_width_m = cx, cy  # the cells are the field's plots: stored with it
         x = _numbers(t, xy[0], t.column(xy[0], "x column"), na, "x")
         y = _numbers(t, xy[1], t.column(xy[1], "y column"), na, "y")
         _no_na_positions(t, (x, y), xy)

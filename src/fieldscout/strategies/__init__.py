@@ -57,9 +57,16 @@ def make_strategy(name: str | Strategy, **options: Any) -> Strategy:
         return name
     if name not in STRATEGIES:
         raise InputError(f"unknown strategy {name!r}; choose from {', '.join(STRATEGIES)}")
+    import inspect
+
+    takes = [p for p in inspect.signature(STRATEGIES[name]).parameters if p not in ("self", "args", "kwargs")]
+    unknown = sorted(set(options) - set(takes))
+    if unknown:
+        raise InputError(f"strategy {name!r} has no option {', '.join(map(repr, unknown))}; its options: "
+                         f"{', '.join(takes) or 'none'}")
     try:
         return STRATEGIES[name](**options)
-    except TypeError as exc:  # an option the strategy does not take
+    except TypeError as exc:  # a value of the wrong kind
         raise InputError(f"strategy {name!r}: {exc}") from None
 
 
