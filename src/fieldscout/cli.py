@@ -472,6 +472,9 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     if args.noise:
         sensor = NoisySensor.symmetric(truth, model.n_classes, args.noise, seed=args.seed)
     total = int(np.floor(mission.sampling_limit * int(model.mask.sum()) + 1e-9))
+    if total == 0:
+        raise InputError(f"--sampling-limit {mission.sampling_limit:g} of a field of {int(model.mask.sum())} plot(s) "
+                         "allows no photo: raise it, or fly a larger field")
     if model.grid.n_plots > 100_000:
         print(f"fieldscout: {model.grid.n_plots:,} plots; the first plan of a field this large takes a while",
               file=sys.stderr)
@@ -488,6 +491,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
                                  header={"cli": _mission_flags(args)}, resume=contents, progress=progress)
         finally:
             progress.close()
+        result.summary.update(noise=args.noise, truth_source=args.truth_source)  # what the library cannot know
         written = write_mission_outputs(result, out)
         if geofield is not None:
             import warnings
@@ -619,6 +623,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                "map_prob_northup.tif")
     _refuse_links(out, (*MISSION_OUTPUTS, *rasters))
     total = int(np.floor(mission.sampling_limit * int(model.mask.sum()) + 1e-9))
+    if total == 0:
+        raise InputError(f"--sampling-limit {mission.sampling_limit:g} of a field of {int(model.mask.sum())} plot(s) "
+                         "allows no photo: raise it, or fly a larger field")
     link = args.connect
     emulator = None
     with FolderLock(out, "mission folder"):
@@ -665,6 +672,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                      "rejected_fixes": vehicle.rejected_fixes,
                                      "photos_confirmed_by_current": sum(a.confirmed_by == "current"
                                                                         for a in vehicle.arrivals)}
+        result.summary.update(noise=args.noise, truth_source=args.truth_source)
         written = write_mission_outputs(result, out)
         route = {"altitude_m": args.altitude, "hold_s": args.hold, "autopilot": vehicle.autopilot.value,
                  "home_alt_m": vehicle.home_alt_m if vehicle.home_alt_m is not None else args.home_alt or 0.0,

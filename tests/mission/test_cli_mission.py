@@ -26,6 +26,8 @@ def test_default_mission_writes_everything(tmp_path):
                 "replans", "ces", "eps_per_plot", "compute_s"):
         assert key in s
     assert s["strategy"] == "survey" and s["model"] == "m1" and s["budget"] == 4500.0
+    assert s["noise"] == 0.0 and s["truth_source"] == "sampled from m1 with seed 0"
+    assert s["launch_row_col"] == [16, 0] and s["launch"] == 16 * 25  # bottom-left, as the paper
     lines = (d / "trace.csv").read_text().strip().splitlines()
     assert len(lines) == s["observations"] + 1
     assert "observations" in out.stderr  # the progress line
@@ -90,6 +92,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
         ("--resume", "empty"),
         ("--resume", "badjournal"),
         ("--sampling-limit", "2"),
+        ("--rows", "1", "--cols", "1"),  # the sampling limit allows no photo of a 1-plot field
         ("--strategy", "survey(replan_evry=2)"),
         ("--strategy", "survey(replan_every=0)"),
         ("--strategy", "survey(replan_every=2"),

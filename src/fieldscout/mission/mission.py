@@ -327,6 +327,7 @@ class Mission:
             "budget_unit": cm.budget_unit,
             "seed": self.seed,
             "launch": launch,
+            "launch_row_col": [int(x) for x in grid.rowcol(launch)],
             "plot_width_m": grid.plot_width_m,
             "plot_length_m": grid.plot_length_m,
             "sampling_limit": self.sampling_limit,
