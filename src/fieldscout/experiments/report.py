@@ -371,7 +371,8 @@ def write_report(records: Sequence[dict[str, Any]], out: str | Path, *, strategi
                 md.append("")
     written.append(write_text(out / "tables.md", "\n".join(md) + "\n"))
     tops = [r for r in records if float(r["budget"]) == top]
-    written.append(_figure_quality(tops, out / "quality_vs_distance.png", strategies, top, energy))
+    several = len({float(r["budget"]) for r in records}) > 1
+    written.append(_figure_quality(tops, out / "quality_vs_distance.png", strategies, top, energy, several))
     ex = _figure_path(tops, out / "path_example.png", fields, plot_size, n_classes, strategies)
     if ex is not None:
         written.append(ex)
@@ -379,7 +380,7 @@ def write_report(records: Sequence[dict[str, Any]], out: str | Path, *, strategi
 
 
 def _figure_quality(records: Sequence[dict[str, Any]], path: Path, strategies: Sequence[str], budget: float,
-                    energy: bool) -> Path:
+                    energy: bool, several_budgets: bool = False) -> Path:
     from ..plotting import new_figure, save_figure
 
     key = "energy_j" if energy else "distance_m"
@@ -407,7 +408,11 @@ def _figure_quality(records: Sequence[dict[str, Any]], path: Path, strategies: S
                        label="beyond the budget")
         ax.set_xlabel("energy spent (kJ)" if energy else "distance flown (m)")
         ax.set_ylabel("CES (fraction of plots correct)")
-        ax.set_title(f"{model.upper()}: map quality against flight")
+        title = f"{model.upper()}: map quality against flight"
+        if several_budgets:  # each budget is its own mission: this figure shows the largest one's
+            title += f"\nmissions flown with {budget / (1000 if energy else 1):g} {'kJ' if energy else 'm'}, " \
+                     "the largest budget (the others: tables.md)"
+        ax.set_title(title, fontsize=10 if several_budgets else None)
         ax.legend(fontsize=8, loc="lower right")
         ax.grid(alpha=0.3)
     fig.tight_layout()
