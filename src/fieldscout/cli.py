@@ -355,6 +355,27 @@ def _strategy_spec(text: str) -> str:
     return text
 
 
+def _refuse_unused_flags(args: argparse.Namespace, *, field_flags: bool) -> None:
+    """A flag the mission would not use is an error, not a silent no-op."""
+    from .strategies import parse_strategy_spec
+
+    name = parse_strategy_spec(args.strategy)[0]
+    if name != "replanning":
+        given = [flag for flag, value, default in (("--n-goals", args.n_goals, None),
+                                                   ("--threshold-per-goal", args.threshold_per_goal, 0.6),
+                                                   ("--planner", args.planner, "auto")) if value != default]
+        if given:
+            raise InputError(f"{', '.join(given)} set the replanning strategy, which {name} does not use "
+                             f"(its own settings go in --strategy \"{name}(key=value)\")")
+    if field_flags and not getattr(args, "field", None):
+        given = [flag for flag, value in (("--autopilot", args.autopilot), ("--home-alt", args.home_alt),
+                                          ("--bearing", args.bearing), ("--layer", args.layer), ("--crs", args.crs))
+                 if value is not None]
+        if given:
+            raise InputError(f"{', '.join(given)}: for a real field (its grid and mission files); give its "
+                             "boundary with --field")
+
+
 def _strategy_name_options(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
     """The strategy's name and settings: those in ``--strategy NAME(...)``, then the replanning flags
     for the settings the spec leaves out."""
@@ -433,6 +454,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         truth_mask = None if args.truth_mask is None else np.asarray(args.truth_mask, dtype=bool)
         model = build_model(args, truth.shape, geofield, truth_mask)
     else:
+        _refuse_unused_flags(args, field_flags=True)
         out = Path(args.out)
         journal_path = out / "journal.jsonl"
         if journal_path.exists() and not (out / "summary.json").exists() and not args.force:
@@ -579,6 +601,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         for key in fly_keys:
             setattr(args, key, saved.get(key, getattr(args, key)))
     else:
+        _refuse_unused_flags(args, field_flags=False)
         out = Path(args.out)
         for flag, value in (("--field", args.field), ("--camera", args.camera)):
             if not value:

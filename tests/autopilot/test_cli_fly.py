@@ -14,7 +14,7 @@ from fieldscout.mission import read_journal
 
 from .conftest import FAST, RING, home_of
 
-FLY = ["--budget", "100", "--hold", "1", "--altitude", "10", "--link-timeout", "2", "--n-goals", "5"]
+FLY = ["--budget", "100", "--hold", "1", "--altitude", "10", "--link-timeout", "2"]
 
 
 def cli(*args, cwd, timeout=240):

@@ -93,6 +93,10 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
         ("--resume", "badjournal"),
         ("--sampling-limit", "2"),
         ("--rows", "1", "--cols", "1"),  # the sampling limit allows no photo of a 1-plot field
+        ("--strategy", "survey", "--n-goals", "5"),  # a flag the strategy would ignore
+        ("--planner", "siw"),
+        ("--autopilot", "px4"),  # mission files need a real field
+        ("--home-alt", "150"),
         ("--strategy", "survey(replan_evry=2)"),
         ("--strategy", "survey(replan_every=0)"),
         ("--strategy", "survey(replan_every=2"),
