@@ -449,6 +449,7 @@ def test_import_table_cli_bad_input_is_one_line_and_status_2(tmp_path):
     write(tmp_path, "row,col,count\n1,1,2\n1,3000000000,3\n1,2,1\n", "far.csv")
     write(tmp_path, grid_table([[0, 1], [2, 3]]), "ok.csv")
     write(tmp_path, "row,col,count\n1,1,2\n1,1,3\n", "dup.csv")
+    write(tmp_path, "row,col,count\n1,1,2\n1,2,3\n2,1,0\n2,2,1\n100000,2,4\n", "typo.csv")  # 10 typed 100000
     write(tmp_path, "row,col,count\n1,1,Y\n", "cat.csv")
     (tmp_path / "zero.npy").write_bytes(b"")
     (tmp_path / "huge.npy").write_bytes(_npy_header((100000, 100000, 100000)))
@@ -472,6 +473,7 @@ def test_import_table_cli_bad_input_is_one_line_and_status_2(tmp_path):
         ("import-table", "ok.csv", "--xy", "row,col", "--cell", "0"),
         ("import-table", "ok.csv", "--delimiter", ";"),
         ("import-table", "dup.csv"),
+        ("import-table", "typo.csv"),
         ("import-table", "cat.csv"),
         ("import-table", "ok.csv", "--builtin", "weeds"),
         ("import-table",),

@@ -243,6 +243,7 @@ def import_table(
         r0, c0 = rc[0].min(), rc[1].min()
         shape = _grid_shape(t, (rc[0].max() - r0 + 1, rc[1].max() - c0 + 1), f"{row_col[0]} and {row_col[1]}")
         r, c = (rc[0] - r0).astype(np.int64), (rc[1] - c0).astype(np.int64)
+        _refuse_stray_position(t, rc, row_col, shape)
         prov.update(row_col=list(row_col), origin=[int(r0), int(c0)])
     flat = r * shape[1] + c
     size = shape[0] * shape[1]
@@ -291,6 +292,28 @@ def _cell(cell: float | tuple[float, float] | None, along_x: float | None,
         raise InputError(f"cell must be one size or two (along x, along y), got {cell!r}")
     cx, cy = (_size(v, "cell size") for v in pair)
     return float(cx), float(cy)  # type: ignore[arg-type]
+
+
+#: A plot table whose records fill less than this share of the rows x columns they span, on a
+#: grid of more than STRAY_MIN_PLOTS plots, has a stray position (a typed 100000 for 10 made a
+#: 100000-row field of unknown plots without a word).
+STRAY_SHARE = 0.01
+STRAY_MIN_PLOTS = 1000
+
+
+def _refuse_stray_position(t: Table, rc: Sequence[NDArray[np.float64]], names: Sequence[str],
+                           shape: tuple[int, int]) -> None:
+    plots = shape[0] * shape[1]
+    filled = len({(int(a), int(b)) for a, b in zip(*rc, strict=True)})
+    if plots <= STRAY_MIN_PLOTS or filled >= STRAY_SHARE * plots:
+        return
+    # the record farthest from the others' middle, in plots along either axis
+    far = np.maximum(*(np.abs(a - np.median(a)) for a in rc))
+    i = int(np.argmax(far))
+    raise InputError(f"{t.path}: the {names[0]} and {names[1]} span {shape[0]} x {shape[1]} plots but the "
+                     f"{len(rc[0])} records fill only {filled} of them: line {t.lines[i]} ({names[0]} "
+                     f"{rc[0][i]:g}, {names[1]} {rc[1][i]:g}) looks like a stray position; fix it or leave "
+                     "it out")
 
 
 def _no_na_positions(t: Table, arrays: Sequence[NDArray[np.float64]], names: Sequence[str]) -> None:
