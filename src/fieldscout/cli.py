@@ -295,20 +295,29 @@ class _Progress:
         self.unit = unit
         self.tty = sys.stderr.isatty()
         self.last = 0.0
+        self.unprinted: dict | None = None  # a row the 2 s throttle held back
 
     def __call__(self, row: dict) -> None:
         import time
 
         now = time.monotonic()
         if not self.tty and now - self.last < 2.0 and row["step"] + 1 < self.total:
+            self.unprinted = row
             return
         self.last = now
+        self._print(row)
+
+    def _print(self, row: dict) -> None:
+        self.unprinted = None
         score = f", CES {row['ces']:.2f}" if row["ces"] is not None else ""
-        line = (f"fieldscout: {row['step'] + 1}/{self.total} observations, {row['distance_m']:.0f} m flown, "
-                f"{row['budget_left']:.0f} {self.unit} left, {row['replans']} replans{score}")
+        line = (f"fieldscout: {row['step'] + 1} observations (sampling limit {self.total}), "
+                f"{row['distance_m']:.0f} m flown, {row['budget_left']:.0f} {self.unit} left, "
+                f"{row['replans']} replans{score}")
         print(("\r" + line + "   ") if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
 
     def close(self) -> None:
+        if self.unprinted is not None:  # the mission's last photo is always reported
+            self._print(self.unprinted)
         if self.tty:
             print(file=sys.stderr)
 
