@@ -125,6 +125,12 @@ def _add_prior_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--beta-o", type=_positive_float, default=None, help="m2: coupling across rows (default 1)")
 
 
+#: The replanning strategy's own flags (argparse keys) and their defaults.
+_REPLANNING_FLAGS: dict[str, Any] = {"n_goals": None, "threshold_per_goal": 0.6, "planner": "auto"}
+#: ``--cost-model``'s help where the cost model is chosen freely.
+_COST_MODEL_HELP = "paper: grid moves, budget in metres; energy: straight flight, joules (default paper)"
+
+
 def _add_flight_args(p: argparse.ArgumentParser, cost_help: str) -> None:
     """The mission settings ``mission`` and ``fly`` share: strategy, cost model, budget, limits."""
     from .costs import COST_MODELS
@@ -139,10 +145,12 @@ def _add_flight_args(p: argparse.ArgumentParser, cost_help: str) -> None:
                    help="flight budget in the cost model's unit (default 4500 m / 60000 J)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     p.add_argument("--sampling-limit", type=_fraction, default=0.5, help="stop at this fraction observed (0.5)")
-    p.add_argument("--n-goals", type=_positive_int, default=None, help="replanning: goals per plan (5%% of plots)")
-    p.add_argument("--threshold-per-goal", type=_nonneg_float, default=0.6,
+    p.add_argument("--n-goals", type=_positive_int, default=_REPLANNING_FLAGS["n_goals"],
+                   help="replanning: goals per plan (5%% of plots)")
+    p.add_argument("--threshold-per-goal", type=_nonneg_float, default=_REPLANNING_FLAGS["threshold_per_goal"],
                    help="replanning: replan when the deviation exceeds this times the goals (0.6)")
-    p.add_argument("--planner", choices=["auto", "route", "siw"], default="auto", help="route planner (auto)")
+    p.add_argument("--planner", choices=["auto", "route", "siw"], default=_REPLANNING_FLAGS["planner"],
+                   help="route planner (auto)")
 
 
 DEFAULT_CLASSES = 4
@@ -212,16 +220,17 @@ def _load_geofield(args: argparse.Namespace):
                       crs=getattr(args, "crs", None), plot_length_m=length)
 
 
-def _load_truth(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray | None]:
-    """``--truth``'s field number ``--index``: its classes (plots not surveyed as class 0) and its
-    mask (``None`` when every plot was surveyed); the stored K becomes ``args.classes``, and the
-    stored plot width and length ``args.plot_size`` and ``args.plot_length``."""
+def _load_truth(args: argparse.Namespace, path: str | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Field number ``--index`` of ``path`` (default ``--truth``): its classes (plots not surveyed
+    as class 0) and its mask (``None`` when every plot was surveyed); the stored K becomes
+    ``args.classes``, and the stored plot width and length ``args.plot_size`` and ``args.plot_length``."""
     from .fields import load_truth
 
-    truth = load_truth(args.truth, args.classes)
-    _use_stored_plot_sizes(args, str(args.truth), truth.plot_width_m, truth.plot_length_m)
+    path = args.truth if path is None else path
+    truth = load_truth(path, args.classes)
+    _use_stored_plot_sizes(args, str(path), truth.plot_width_m, truth.plot_length_m)
     if not 0 <= args.index < truth.classes.shape[0]:
-        raise InputError(f"--index {args.index} is outside 0..{truth.classes.shape[0] - 1} for {args.truth}")
+        raise InputError(f"--index {args.index} is outside 0..{truth.classes.shape[0] - 1} for {path}")
     args.classes = truth.n_classes
     classes = np.asarray(truth.classes[args.index], dtype=np.int64)
     masks = np.asarray(truth.mask).reshape(-1, *classes.shape)
@@ -229,7 +238,7 @@ def _load_truth(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray | None
     if mask.all():
         return classes, None
     if not mask.any():
-        raise InputError(f"{args.truth}[{args.index}]: no plot of this field was surveyed")
+        raise InputError(f"{path}[{args.index}]: no plot of this field was surveyed")
     return np.where(mask, classes, 0), mask
 
 def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
@@ -266,23 +275,16 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from .fields import load_truth
     from .plotting import plot_class_map
 
-    stored = Path(args.fields).suffix.lower() == ".npz"  # a .npz brings its K, mask and plot sizes
-    truth = load_truth(args.fields, 4 if args.classes is None and not stored else args.classes)
-    _use_stored_plot_sizes(args, str(args.fields), truth.plot_width_m, truth.plot_length_m)
-    if not 0 <= args.index < truth.classes.shape[0]:
-        raise InputError(f"--index {args.index} is outside 0..{truth.classes.shape[0] - 1} for {args.fields}")
-    field = np.asarray(truth.classes[args.index])
-    masks = np.asarray(truth.mask).reshape(-1, *field.shape)
-    mask = masks[args.index if masks.shape[0] > 1 else 0]
+    if args.classes is None and Path(args.fields).suffix.lower() != ".npz":
+        args.classes = 4  # a .npy stores no K (a .npz brings its K, mask and plot sizes)
+    field, mask = _load_truth(args, args.fields)
     rows, cols = field.shape
     grid = FieldGrid(rows, cols, 3.0 if args.plot_size is None else args.plot_size, args.plot_length)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    plot_class_map(np.where(mask, field, 0), grid, truth.n_classes, out,
-                   title=f"{Path(args.fields).name} [{args.index}]", mask=None if mask.all() else mask)
+    plot_class_map(field, grid, args.classes, out, title=f"{Path(args.fields).name} [{args.index}]", mask=mask)
     print(f"wrote {out}")
     return 0
 
@@ -364,15 +366,24 @@ def _strategy_spec(text: str) -> str:
     return text
 
 
+def _photo_limit(mission: Any, model: Any) -> int:
+    """The photos the sampling limit allows on the field; none is an error."""
+    plots = int(model.mask.sum())
+    total = int(np.floor(mission.sampling_limit * plots + 1e-9))
+    if total == 0:
+        raise InputError(f"--sampling-limit {mission.sampling_limit:g} of a field of {plots} plot(s) allows no "
+                         "photo: raise it, or fly a larger field")
+    return total
+
+
 def _refuse_unused_flags(args: argparse.Namespace, *, field_flags: bool) -> None:
     """A flag the mission would not use is an error, not a silent no-op."""
     from .strategies import parse_strategy_spec
 
     name = parse_strategy_spec(args.strategy)[0]
     if name != "replanning":
-        given = [flag for flag, value, default in (("--n-goals", args.n_goals, None),
-                                                   ("--threshold-per-goal", args.threshold_per_goal, 0.6),
-                                                   ("--planner", args.planner, "auto")) if value != default]
+        given = [f"--{key.replace('_', '-')}" for key, default in _REPLANNING_FLAGS.items()
+                 if getattr(args, key) != default]
         if given:
             raise InputError(f"{', '.join(given)} set the replanning strategy, which {name} does not use "
                              f"(its own settings go in --strategy \"{name}(key=value)\")")
@@ -392,8 +403,7 @@ def _strategy_name_options(args: argparse.Namespace) -> tuple[str, dict[str, Any
 
     name, options = parse_strategy_spec(args.strategy)
     if name == "replanning":
-        flags = {"n_goals": args.n_goals, "threshold_per_goal": args.threshold_per_goal, "planner": args.planner}
-        options = {**flags, **options}
+        options = {**{key: getattr(args, key) for key in _REPLANNING_FLAGS}, **options}
     return name, options
 
 
@@ -502,10 +512,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     sensor = None
     if args.noise:
         sensor = NoisySensor.symmetric(truth, model.n_classes, args.noise, seed=args.seed)
-    total = int(np.floor(mission.sampling_limit * int(model.mask.sum()) + 1e-9))
-    if total == 0:
-        raise InputError(f"--sampling-limit {mission.sampling_limit:g} of a field of {int(model.mask.sum())} plot(s) "
-                         "allows no photo: raise it, or fly a larger field")
+    total = _photo_limit(mission, model)
     if model.grid.n_plots > 100_000:
         print(f"fieldscout: {model.grid.n_plots:,} plots; the first plan of a field this large takes a while",
               file=sys.stderr)
@@ -654,10 +661,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     rasters = ("map.tif", "map.tif.aux.xml", "map_prob.tif", "map_northup.tif", "map_northup.tif.aux.xml",
                "map_prob_northup.tif")
     _refuse_links(out, (*MISSION_OUTPUTS, *rasters))
-    total = int(np.floor(mission.sampling_limit * int(model.mask.sum()) + 1e-9))
-    if total == 0:
-        raise InputError(f"--sampling-limit {mission.sampling_limit:g} of a field of {int(model.mask.sum())} plot(s) "
-                         "allows no photo: raise it, or fly a larger field")
+    total = _photo_limit(mission, model)
     link = args.connect
     emulator = None
     with FolderLock(out, "mission folder"):
@@ -992,8 +996,7 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--truth", help="truth field to fly over: a .npz (import-table) or a .npy of fields (default: "
                    "sample one from the model)")
     m.add_argument("--index", type=_nonneg_int, default=0, help="which field of --truth (default 0)")
-    _add_flight_args(m, cost_help="paper: grid moves, budget in metres; energy: straight flight, joules "
-                     "(default paper)")
+    _add_flight_args(m, cost_help=_COST_MODEL_HELP)
     m.add_argument("--launch", metavar="ROW,COL", default=None,
                    help="launch plot, row 0 at the top as in the arrays (default: the bottom-left corner, or the "
                    "nearest plot inside the field)")
@@ -1066,7 +1069,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="comma-separated strategy specs, NAME or NAME(key=value,...), e.g. "
                    "\"lattice(rule=densest-whole),replanning(n_goals=21),random\" (default: all, default options)")
     c.add_argument("--cost-model", choices=list(COST_MODELS), default="paper",
-                   help="paper: grid moves, budget in metres; energy: straight flight, joules (default paper)")
+                   help=_COST_MODEL_HELP)
     c.add_argument("--budget", type=_nonneg_float, default=None, help="flight budget (default 4500 m / 60000 J)")
     c.add_argument("--budgets", default=None, metavar="B1,B2,...",
                    help="several budgets, each flown as its own mission (e.g. 600,1000,1500,4500)")
