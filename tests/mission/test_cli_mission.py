@@ -206,8 +206,8 @@ def test_launch_flag(tmp_path):
 
 
 def test_a_strategy_flies_with_the_settings_given_on_the_command_line(tmp_path):
-    """``--strategy NAME(key=value)`` as in campaigns: the settings reach the strategy, the summary
-    and the journal records them, and a resumed mission keeps them."""
+    """``--strategy NAME(key=value)`` as in campaigns: the settings reach the strategy, and the
+    summary and the journal record them (the journal's settings are what --resume flies)."""
     args = ["--rows", "8", "--cols", "10", "--cost-model", "energy", "--budget", "20000", "--seed", "1"]
     runs = {}
     for name, spec in (("default", "survey"), ("often", "survey(replan_every=1,max_replans=40)")):
