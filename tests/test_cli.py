@@ -23,6 +23,26 @@ def test_generate_then_show(tmp_path):
     assert (tmp_path / "pic.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_generated_fields_keep_their_class_count_and_plot_size(tmp_path):
+    """A sample need not show its top class: the default .npz stores K, so a mission over it
+    neither guesses K nor warns (a .npy of 5-class fields whose top class is rare came back K = 4)."""
+    out = run_cli("generate", "--classes", "5", "--count", "2", "--plot-size", "2", "--seed", "1", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    from fieldscout.fields import load_truth
+
+    truth = load_truth(tmp_path / "fields.npz")
+    assert truth.n_classes == 5 and truth.classes.shape == (2, 17, 25) and truth.mask.all()
+    assert truth.plot_width_m == truth.plot_length_m == 2.0 and "generate --model m1 --seed 1" in truth.source
+    flown = run_cli("mission", "--truth", "fields.npz", "--index", "1", "--budget", "60", "--no-learn", "--out", "run",
+                    cwd=tmp_path)
+    assert flown.returncode == 0, flown.stderr
+    assert "class count" not in flown.stderr
+    import json
+
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["n_classes"] == 5 and summary["plot_width_m"] == 2.0
+
+
 def test_bad_input_is_one_line_and_status_2(tmp_path):
     np.save(tmp_path / "bad.npy", np.full((1, 3, 3), 9, dtype=np.int8))
     np.save(tmp_path / "ok.npy", np.zeros((2, 3, 3), dtype=np.int8))
@@ -32,6 +52,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         ("show", "ok.npy", "--index", "5"),
         ("generate", "--count", "0"),
         ("generate", "--model", "m9"),
+        ("generate", "--out", "fields.csv"),
     ]
     (tmp_path / "junk.npy").write_text("not numpy")
     cases.append(("show", "junk.npy"))

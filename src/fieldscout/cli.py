@@ -71,8 +71,10 @@ _any_float = _number_type(float, what="a finite number")
 def _add_model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default="m1",
                    help="prior MRF: the paper's isotropic m1 or anisotropic m2 (campaigns: a comma list; default m1)")
-    p.add_argument("--rows", type=_positive_int, default=17, help="plot rows (default 17)")
-    p.add_argument("--cols", type=_positive_int, default=25, help="plot columns (default 25)")
+    p.add_argument("--rows", type=_positive_int, default=None,
+                   help=f"plot rows (default {DEFAULT_SHAPE[0]}; a --truth or --field brings its own)")
+    p.add_argument("--cols", type=_positive_int, default=None,
+                   help=f"plot columns (default {DEFAULT_SHAPE[1]}; a --truth or --field brings its own)")
     p.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=None,
                    help="abundance classes K (default: the K stored with --truth, else 4)")
     p.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=None,
@@ -154,6 +156,22 @@ def _add_flight_args(p: argparse.ArgumentParser, cost_help: str) -> None:
 
 
 DEFAULT_CLASSES = 4
+#: the paper's 17 x 25 plots
+DEFAULT_SHAPE = (17, 25)
+
+
+def _take_shape(args: argparse.Namespace, shape: tuple[int, int] | None, what: str) -> None:
+    """``args.rows, args.cols`` become ``shape`` (a truth's, a boundary's; None: the flags or the
+    defaults); a --rows or --cols that contradicts it is an error, not ignored."""
+    if shape is None:
+        args.rows = DEFAULT_SHAPE[0] if args.rows is None else args.rows
+        args.cols = DEFAULT_SHAPE[1] if args.cols is None else args.cols
+        return
+    flags = (("--rows", args.rows, shape[0]), ("--cols", args.cols, shape[1]))
+    wrong = [f"{flag} {given}" for flag, given, real in flags if given is not None and given != real]
+    if wrong:
+        raise InputError(f"{' '.join(wrong)}: {what} is {shape[0]} x {shape[1]} plots; leave --rows and --cols out")
+    args.rows, args.cols = int(shape[0]), int(shape[1])
 
 
 def _model_options(args: argparse.Namespace) -> dict[str, float]:
@@ -260,14 +278,30 @@ def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
 def _cmd_generate(args: argparse.Namespace) -> int:
     from ._io import save_npy
 
+    _take_shape(args, None, "")
     model = build_model(args)
     if args.count * model.grid.n_plots > 50 * MAX_PLOTS:
         raise InputError(f"--count {args.count} fields of {model.grid.n_plots:,} plots is more than fieldscout "
                          f"generates at once ({50 * MAX_PLOTS:,} plots)")
-    fields = model.sample(args.count, seed=args.seed, sweeps=args.sweeps)
     out = Path(args.out)
+    if out.suffix.lower() not in (".npz", ".npy"):
+        raise InputError(f"--out {out}: name it *.npz (the fields with their K and plot size) or *.npy (the bare "
+                         "class arrays)")
+    fields = model.sample(args.count, seed=args.seed, sweeps=args.sweeps)
     out.parent.mkdir(parents=True, exist_ok=True)
-    save_npy(out, fields)
+    if out.suffix.lower() == ".npz":  # K travels with the fields: a sample need not show its top class
+        import dataclasses
+
+        from .fields import save_truth, truth_from_classes
+
+        source = (f"fieldscout generate --model {args.model} --seed {args.seed}"
+                  f"{'' if args.sweeps is None else f' --sweeps {args.sweeps}'}: {model.name} "
+                  f"{', '.join(f'{k} {v:g}' for k, v in model.params.items())}, K = {model.n_classes}")
+        truth = dataclasses.replace(truth_from_classes(fields, model.n_classes, source=source),
+                                    plot_width_m=model.grid.plot_width_m, plot_length_m=model.grid.plot_length_m)
+        save_truth(truth, out)
+    else:
+        save_npy(out, fields)
     freq = np.bincount(fields.ravel(), minlength=model.n_classes) / fields.size
     print(f"wrote {args.count} {args.model.upper()} fields of {args.rows} x {args.cols} to {out}; "
           f"class frequencies {np.round(freq, 3).tolist()}")
@@ -487,13 +521,14 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         args.plot_size, args.plot_length = _plot_sizes(args)  # the journal records the sizes flown
         geofield = _load_geofield(args)
         if geofield is not None:
-            args.rows, args.cols = geofield.grid.shape
+            _take_shape(args, geofield.grid.shape, f"the --field {Path(args.field).name}'s grid")
         if args.truth is not None:
             if geofield is not None and truth.shape != geofield.grid.shape:
                 raise InputError(f"--truth fields are {truth.shape} but the field's grid is {geofield.grid.shape}")
-            args.rows, args.cols = truth.shape
+            _take_shape(args, truth.shape, f"the --truth field {Path(args.truth).name}")
             args.truth_source = f"{Path(args.truth).resolve()}[{args.index}]"
         else:
+            _take_shape(args, None if geofield is None else geofield.grid.shape, "")
             args.truth_source = f"sampled from {args.model} with seed {args.seed}"
         args.truth_mask = None if truth_mask is None else truth_mask.tolist()
         if args.learn is None:  # a real field's frequencies and coupling are unknown: learn them
@@ -553,6 +588,12 @@ def _cmd_mission(args: argparse.Namespace) -> int:
                                            cruise_speed=cm.cruise_speed_m_s,  # type: ignore[union-attr]
                                            fence=args.fence, fence_margin_m=args.fence_margin, **route),
                             write_wpl(geofield, result.launch, result.path, out / "mission.waypoints", **route)]
+            items = len(json.loads((out / "mission.plan").read_text())["mission"]["items"])
+            if items > _ARDUPILOT_ITEMS and route["autopilot"].startswith("ardupilot"):
+                print(f"fieldscout: warning: mission.plan holds {items} mission items; an ArduPilot without SD-card "
+                      f"mission storage stores about {_ARDUPILOT_ITEMS} and refuses it (MAV_MISSION_NO_SPACE): fly "
+                      "it with `fieldscout fly`, which uploads it in windows, or plan a smaller --budget",
+                      file=sys.stderr)
     s = result.summary
     print(json.dumps({k: s[k] for k in ("strategy", "observations", "distance_m", "replans", "ces",
                                         "eps_per_plot", "compute_s", "stop_reason")}))
@@ -604,7 +645,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
     # settings that do not change the mission's decisions but must survive a --resume
     fly_keys = ("camera", "camera_option", "noise", "autopilot", "altitude", "hold", "camera_action", "return_mode",
-                "fence", "fence_margin", "layer", "crs", "home_alt")
+                "fence", "fence_margin", "layer", "crs", "home_alt", "max_items")
     contents = None
     if args.resume is not None:
         out = Path(args.resume)
@@ -633,7 +674,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         camera = args.camera[4:].partition("#")[0]
     args.plot_size, args.plot_length = _plot_sizes(args)  # the journal records the sizes flown
     geofield = _load_geofield(args)
-    args.rows, args.cols = geofield.grid.shape
+    _take_shape(args, geofield.grid.shape, f"the --field {Path(args.field).name}'s grid")
     args.truth_source = f"camera {args.camera}"
     if args.learn is None:  # a real field: its class frequencies and coupling are unknown
         args.learn = True
@@ -685,7 +726,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                      fence_margin_m=args.fence_margin, arm=args.arm,
                                      takeoff_battery_pct=args.takeoff_battery, min_battery_pct=args.min_battery,
                                      link_timeout_s=args.link_timeout, link_recover_s=2 * args.link_timeout,
-                                     target_system=args.system_id)
+                                     target_system=args.system_id, max_items=args.max_items)
             with vehicle:
                 if sensor is None:
                     sensor = camera(field=geofield, vehicle=vehicle, n_classes=model.n_classes, options=camera_opts)
@@ -705,6 +746,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         assert vehicle.autopilot is not None
         result.summary["vehicle"] = {"autopilot": vehicle.autopilot.value, "home": vehicle.home,
                                      "uploads": vehicle.uploads, "resends": vehicle.resends,
+                                     "max_items": vehicle.max_items,
                                      "rejected_fixes": vehicle.rejected_fixes,
                                      "photos_confirmed_by_current": sum(a.confirmed_by == "current"
                                                                         for a in vehicle.arrivals)}
@@ -724,6 +766,10 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                         "stop_reason")}))
     print(f"wrote {', '.join(p.name for p in written)} to {out}")
     return 0
+
+
+#: about this many mission items fit an ArduPilot board without SD-card mission storage
+_ARDUPILOT_ITEMS = 700
 
 
 def _add_autopilot_args(p: argparse.ArgumentParser, live: bool = False) -> None:
@@ -752,6 +798,11 @@ def _add_autopilot_args(p: argparse.ArgumentParser, live: bool = False) -> None:
     g.add_argument("--layer", default=None, metavar="NAME", help="the boundary file's layer (default: the first "
                    "with a polygon)")
     g.add_argument("--crs", default=None, metavar="EPSG:XXXX", help="the boundary's CRS, overriding the file's")
+    if live:
+        g.add_argument("--max-items", type=_positive_int, default=None, metavar="N",
+                       help="most mission items the autopilot stores; a longer plan goes up in windows (default: "
+                       "learnt when the autopilot refuses an upload with MAV_MISSION_NO_SPACE; an ArduPilot "
+                       "without SD-card mission storage holds about 700)")
 
 
 class _CampaignProgress:
@@ -821,6 +872,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             raise InputError(f"--budgets takes comma-separated numbers >= 0, got {args.budgets!r}")
     fields: dict[str, Any] = {}
     if args.truth:
+        if args.rows is not None or args.cols is not None:
+            raise InputError("--rows and --cols size sampled fields; each --truth field brings its own grid")
         # real fields: each keeps its grid, K (stored; --classes only for a legacy .npy) and mask,
         # and is flown under every --model
         for item in (x.strip() for spec in args.truth for x in spec.split(",")):
@@ -848,6 +901,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         priors: list[str] | None = models
     else:
         classes = 4 if args.classes is None else args.classes
+        _take_shape(args, None, "")
         if args.rows * args.cols > MAX_PLOTS:
             raise InputError(f"a {args.rows} x {args.cols} field has {args.rows * args.cols:,} plots; fieldscout "
                              f"plans over at most {MAX_PLOTS:,}")
@@ -971,7 +1025,8 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument("--count", type=_positive_int, default=10, help="number of fields (default 10)")
     g.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     g.add_argument("--sweeps", type=_nonneg_int, default=None, help="Gibbs sweeps (default 200)")
-    g.add_argument("--out", default="fields.npy", help="output .npy (default fields.npy)")
+    g.add_argument("--out", default="fields.npz", help="output: a truth .npz that stores K and the plot size "
+                   "(default fields.npz), or a .npy of the bare class arrays, shape (count, rows, cols)")
     g.set_defaults(func=_cmd_generate)
 
     s = sub.add_parser("show", help="draw one field of a truth file (.npz, or a .npy of fields) as a PNG")

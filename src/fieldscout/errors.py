@@ -69,6 +69,11 @@ class AutopilotRefusedError(VehicleError):
     (``MISSION_ACK`` other than ACCEPTED); the message names the command or upload, the result the
     autopilot sent and its last STATUSTEXT."""
 
+    def __init__(self, message: str, result: int | None = None):
+        super().__init__(message)
+        #: the MAV_RESULT or MAV_MISSION_RESULT number the autopilot sent, when it sent one
+        self.result = result
+
 
 class PreflightError(VehicleError):
     """A check before take-off failed: no 3D GPS fix, battery too low or unknown, home too far from

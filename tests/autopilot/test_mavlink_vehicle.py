@@ -232,6 +232,32 @@ def test_an_item_the_autopilot_cannot_store_names_the_result(field, launch):
             uav._upload_items(bad, mav.MAV_MISSION_TYPE_MISSION, "mission")
 
 
+@pytest.mark.parametrize(("personality", "told"), [("ardupilot-copter", None), ("px4", 11)])
+def test_a_plan_longer_than_the_autopilot_stores_is_flown_in_windows(field, launch, personality, told):
+    """ArduPilot without SD-card mission storage holds about 700 items; a default 4500 m plan over a
+    hectare has over 1000. Refused with NO_SPACE (or told the limit), the vehicle uploads the plan
+    window by window and flies exactly the plan the simulator flies."""
+    model = fs.mrf.m1(field.grid, mask=field.mask)
+    truth = model.sample(1, seed=5)[0]
+    planned = run_mission(truth, model, "lattice", RESERVE, 120.0, launch=launch).path
+    with emulated(field, launch, personality, max_items=12) as (emu, link):
+        with vehicle(link, field, launch, RESERVE, 120.0, max_items=told) as uav:
+            res = run_mission(truth, model, "lattice", RESERVE, 120.0, launch=launch, vehicle=uav)
+        assert emu.wait(lambda e: e.landed and not e.armed, 30)
+    assert res.path == planned and len(planned) >= 12
+    assert uav.max_items == (12 if told is None else told)
+    assert len(emu.mission_log) >= 3 and all(len(m) <= uav.max_items for m in emu.mission_log)
+    assert all(m[-1].command == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH for m in emu.mission_log)  # each window ends home
+    assert_photos_true(emu, field, uav, res)
+
+
+def test_a_plan_of_one_plot_the_autopilot_cannot_store_is_refused(field, launch):
+    with emulated(field, launch, max_items=3) as (_, link), \
+            vehicle(link, field, launch, RESERVE, 120.0, fence="none") as uav:
+        with pytest.raises(AutopilotRefusedError, match="at most 3 mission items and a plan of one plot needs"):
+            uav.follow_plan([int(p) for p in np.flatnonzero(field.mask)[:4]])
+
+
 def test_packet_loss_both_ways_is_survived(field, launch):
     res, uav, emu = survey(field, launch, faults=Faults(loss=0.05, loss_in=0.05, drop_first_count=True, seed=7))
     assert uav.resends >= 1 and res.summary["observations"] >= 4

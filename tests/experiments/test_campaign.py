@@ -277,7 +277,8 @@ def test_campaign_cli_bad_input(tmp_path):
                   ["--model", "m1,m2", "--truth", "x.npy"], ["--strategies", "lattice(rule=zz)"],
                   ["--strategies", "replanning(n_goals=0)"], ["--strategies", "replanning(x=1"],
                   ["--launches", "edges"], ["--launches", "random:0"], ["--budgets", "100,abc"],
-                  ["--budgets", "100,-5"], ["--budget", "100", "--budgets", "200"], ["--truth", "builtin:nope"]):
+                  ["--budgets", "100,-5"], ["--budget", "100", "--budgets", "200"], ["--truth", "builtin:nope"],
+                  ["--truth", "builtin:larvae-untreated", "--rows", "10"]):
         out = _cli(["--count", "1", *extra, "--out", "c"], tmp_path, timeout=120)
         assert out.returncode == 2, (extra, out.stderr)
         assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr, (extra, out.stderr)

@@ -80,6 +80,7 @@ def test_resume_after_kill_gives_the_uninterrupted_map(tmp_path, args):
 
 def test_bad_input_is_one_line_exit_2(tmp_path):
     np.save(tmp_path / "wrong.npy", np.full((1, 4, 4), -3, dtype=np.int8))
+    np.save(tmp_path / "small.npy", np.zeros((1, 4, 5), dtype=np.int8))
     (tmp_path / "empty").mkdir()
     bad = tmp_path / "badjournal"
     bad.mkdir()
@@ -100,6 +101,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
         ("--strategy", "survey(replan_evry=2)"),
         ("--strategy", "survey(replan_every=0)"),
         ("--strategy", "survey(replan_every=2"),
+        ("--truth", "small.npy", "--classes", "4", "--rows", "17"),  # the truth brings its 4 x 5 grid
     ]
     for args in cases:
         out = cli(*args, cwd=tmp_path)

@@ -79,7 +79,6 @@ __all__ = ["Emulator", "Faults", "free_udp_port"]
 
 log = logging.getLogger(__name__)
 
-_MAX_ITEMS = 700  # an ArduPilot on a 4 kB storage holds about this many waypoints
 _UPLOAD_TIMEOUT_S = 8.0  # MissionItemProtocol::upload_timeout_ms
 _REQUEST_RESEND_S = 1.0  # MissionItemProtocol::update: wp_recv_timeout_ms
 
@@ -227,6 +226,9 @@ class Emulator(threading.Thread):
         Wall seconds without a ground-station HEARTBEAT after which a flying vehicle returns (RTL).
     faults : Faults, optional
     system_id, component_id : int
+    max_items : int
+        Most items of one mission type the vehicle stores; a longer upload gets
+        MAV_MISSION_NO_SPACE (ArduPilot on a board without SD-card mission storage holds about 700).
 
     Attributes
     ----------
@@ -251,7 +253,8 @@ class Emulator(threading.Thread):
                  time_scale: float = 1.0, rate_hz: float = 50.0, speed_m_s: float = 8.0, climb_m_s: float = 3.0,
                  gps_fix_type: int = 3, battery_pct: float = 100.0, battery_drain_pct_per_min: float = 3.0,
                  px4_takeoff_required: bool = False, gcs_failsafe_s: float | None = 5.0,
-                 faults: Faults | None = None, system_id: int = 1, component_id: int = 1):
+                 faults: Faults | None = None, system_id: int = 1, component_id: int = 1,
+                 max_items: int = 700):
         super().__init__(daemon=True, name=f"fieldscout-emulator-{port}")
         if personality not in ("ardupilot-copter", "px4"):
             raise InputError(f"the emulator flies 'ardupilot-copter' or 'px4', not {personality!r}")
@@ -276,6 +279,7 @@ class Emulator(threading.Thread):
         self.gcs_failsafe_s = gcs_failsafe_s
         self.faults = faults or Faults()
         self.sysid, self.compid = int(system_id), int(component_id)
+        self.max_items = int(max_items)
         self.rtl_alt = 30.0 if self.px4 else 15.0
         lat0 = math.radians(self.origin[0])
         # metres per degree at home (WGS84 radii of curvature): exact enough over a field
@@ -522,8 +526,8 @@ class Emulator(threading.Thread):
         if busy is not None and busy.src != src:
             self._mission_ack(src, mav.MAV_MISSION_DENIED, mtype)  # someone else is uploading
             return
-        if msg.count > _MAX_ITEMS:
-            self._text(f"Only {_MAX_ITEMS} items are supported")
+        if msg.count > self.max_items:
+            self._text(f"Only {self.max_items} items are supported")
             self._mission_ack(src, mav.MAV_MISSION_NO_SPACE, mtype)
             return
         if msg.count == 0:

@@ -53,6 +53,7 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+import re
 import threading
 import time
 from collections import deque
@@ -147,6 +148,7 @@ class _Upload:
     centres: np.ndarray  # (n, 2) lat, lon
     return_seq: int
     generation: int
+    more: bool = False  # the plan goes on beyond these plots (the autopilot stores no more)
     live: bool = False  # MISSION_CURRENT has shown this plan running
     reached: set[int] = field(default_factory=set)
     current: int = -1  # the largest MISSION_CURRENT.seq seen while live
@@ -207,12 +209,21 @@ class MavlinkVehicle(VehicleAccounts):
         Longest wall-clock wait for one plot (a vehicle-time limit from the leg's length applies too).
     linger_s : float
         Each uploaded plan ends with a loiter of this long over its last plot, then the return: the
-        vehicle waits there for the next plan (while the loop decides) and still comes home alone
-        if fieldscout or the link stops.
+        vehicle waits there for the next plan (while the loop decides and uploads it) and still
+        comes home alone if fieldscout or the link stops. At least three times as long as an
+        upload of the plan's items takes at the slowest rate seen so far (in vehicle time: the
+        emulator runs faster than the wall clock), at most ten times ``linger_s``: 500 items over
+        a telemetry radio take tens of seconds.
     target_system, target_component : int, optional
         The autopilot's ids; default those of the first autopilot HEARTBEAT.
     discover_s : float
         How long to listen for a second autopilot after the first HEARTBEAT.
+    max_items : int, optional
+        Most mission items the autopilot stores (an ArduPilot without SD-card mission storage
+        holds about 700). A plan longer than that is uploaded in windows: the next window goes up
+        as the vehicle flies to the last plot of the one before. Default: unknown until the
+        autopilot refuses an upload with MAV_MISSION_NO_SPACE; it is then the count its
+        STATUSTEXT names (``Only N items are supported``), else half the refused upload.
 
     Attributes
     ----------
@@ -234,7 +245,7 @@ class MavlinkVehicle(VehicleAccounts):
                  link_timeout_s: float = 5.0, link_recover_s: float = 10.0, preflight_timeout_s: float = 30.0,
                  arm_wait_s: float = 120.0, land_timeout_s: float = 300.0, connect_timeout_s: float = 30.0,
                  arrive_timeout_s: float = 600.0, linger_s: float = 30.0, target_system: int | None = None,
-                 target_component: int | None = None, discover_s: float = 1.0):
+                 target_component: int | None = None, discover_s: float = 1.0, max_items: int | None = None):
         from pymavlink.dialects.v20 import common as mav
 
         from ..autopilot.link import mavlink2_connection
@@ -282,12 +293,18 @@ class MavlinkVehicle(VehicleAccounts):
         self._fix: tuple[float, float, int] | None = None  # last accepted (lat, lon, time_boot_ms)
         self._counted: tuple[float, float] | None = None  # last point the distance was counted to
         self._vehicle_ms = 0
+        self._clock0: tuple[float, int] | None = None  # wall and vehicle time of the first fix
+        self._item_wall_s = 0.0  # wall seconds an uploaded item took, the slowest upload's
         self._jump_run: list[tuple[float, float, int]] = []
         self.rejected_fixes = 0
         self.foreign_messages = 0
         self.uploads = 0
         self.resends = 0
         self._upload: _Upload | None = None
+        self.max_items = None if max_items is None else int(max_items)
+        if self.max_items is not None and self.max_items < 1:
+            raise InputError(f"max_items must be at least 1, got {max_items}")
+        self._plan: list[int] = []  # the loop's plan still to fly; the upload may hold its first window only
         self._generation = 0
         self._cursor = 0
         self._started = False
@@ -566,6 +583,8 @@ class MavlinkVehicle(VehicleAccounts):
         self._jump_run = []
         self._fix = (lat, lon, t_ms)
         self._vehicle_ms = t_ms
+        if self._clock0 is None:
+            self._clock0 = (time.monotonic(), t_ms)
         if self._counting:
             if self._counted is None:
                 self._counted = (lat, lon)
@@ -645,6 +664,8 @@ class MavlinkVehicle(VehicleAccounts):
             if self._serve(items, mission_type, what, t0):
                 if mission_type == m.MAV_MISSION_TYPE_MISSION:
                     self.uploads += 1
+                if items:
+                    self._item_wall_s = max(self._item_wall_s, (time.monotonic() - t0) / count)
                 return
             self.resends += 1
         raise VehicleError(f"the {what} upload did not complete after {self.retries + 1} attempts "
@@ -686,7 +707,7 @@ class MavlinkVehicle(VehicleAccounts):
                     it = items[last_seq]
                     item = f" at item {last_seq} ({self._cmd_name(it.command)}, frame {it.frame})"
                 raise AutopilotRefusedError(f"the autopilot rejected the {what} upload: {result}{item}"
-                                            f"{self._texts_since(t0)}")
+                                            f"{self._texts_since(t0)}", result=int(msg.type))
             seq = int(msg.seq)
             if not 0 <= seq < len(items):
                 continue
@@ -742,17 +763,65 @@ class MavlinkVehicle(VehicleAccounts):
     def _build(self, plots: Sequence[int], takeoff: bool) -> list[MissionItem]:
         assert self.home is not None and self.autopilot is not None
         c = self._centres(plots)
-        return build_mission(c[:, 0], c[:, 1], home=self.home, autopilot=self.autopilot, altitude_m=self.altitude_m,
-                             hold_s=self.hold_s, camera=self.camera, return_mode=self.return_mode,  # type: ignore[arg-type]
-                             takeoff=takeoff, int_frames=True, linger_s=self.linger_s)
+
+        def build(linger_s: float) -> list[MissionItem]:
+            return build_mission(c[:, 0], c[:, 1], home=self.home, autopilot=self.autopilot,  # type: ignore[arg-type]
+                                 altitude_m=self.altitude_m, hold_s=self.hold_s, camera=self.camera,  # type: ignore[arg-type]
+                                 return_mode=self.return_mode, takeoff=takeoff, int_frames=True,  # type: ignore[arg-type]
+                                 linger_s=linger_s)
+
+        items = build(self.linger_s)
+        linger = self._linger_s(len(items))
+        return items if linger == self.linger_s else build(linger)
+
+    def _linger_s(self, n_items: int) -> float:
+        """The loiter that ends a plan of ``n_items``: long enough for a plan as long to be
+        uploaded (the next one, while the vehicle waits), in vehicle seconds."""
+        rate = 1.0  # vehicle seconds per wall second
+        if self._clock0 is not None:
+            wall = time.monotonic() - self._clock0[0]
+            if wall > 0.5:
+                rate = max(1.0, (self._vehicle_ms - self._clock0[1]) / 1000.0 / wall)
+        need = 3.0 * self._item_wall_s * n_items * rate
+        return min(max(self.linger_s, need), 10.0 * self.linger_s)
+
+    def _window(self, plots: Sequence[int], takeoff: bool) -> list[MissionItem]:
+        """The items of the longest head of ``plots`` that the autopilot can store."""
+        items = self._build(plots, takeoff)
+        if self.max_items is None or len(items) <= self.max_items:
+            return items
+        fixed = len(self._build(plots[:1], takeoff))
+        per_plot = len(self._build(plots[:2], takeoff)) - fixed  # items grow by the same count per plot
+        if fixed > self.max_items:
+            raise AutopilotRefusedError(f"the autopilot stores at most {self.max_items} mission items and a plan "
+                                        f"of one plot needs {fixed}")
+        n = 1 + (self.max_items - fixed) // max(per_plot, 1)
+        items = self._build(plots[:n], takeoff)
+        while len(items) > self.max_items:
+            n -= 1
+            items = self._build(plots[:n], takeoff)
+        return items
 
     def _new_upload(self, plots: Sequence[int], takeoff: bool) -> _Upload:
-        items = self._build(plots, takeoff)
-        self._upload_items(items, self._mav.MAV_MISSION_TYPE_MISSION, "mission")
+        while True:
+            items = self._window(plots, takeoff)
+            try:
+                self._upload_items(items, self._mav.MAV_MISSION_TYPE_MISSION, "mission")
+                break
+            except AutopilotRefusedError as exc:
+                if exc.result != self._mav.MAV_MISSION_NO_SPACE or len(_survey_seqs(items)) <= 1:
+                    raise
+                said = re.search(r"Only (\d+) items", self._texts_since(time.monotonic() - 10))
+                cap = int(said.group(1)) if said and int(said.group(1)) < len(items) else len(items) // 2
+                log.warning("the autopilot stores at most %d mission items (MAV_MISSION_NO_SPACE for %d): "
+                            "the plan goes up in windows", cap, len(items))
+                self.max_items = cap
+        more = len(_survey_seqs(items)) < len(plots)
+        plots = [int(p) for p in plots[:len(_survey_seqs(items))]]
         self._generation += 1
         returns = [it.seq for it in items if it.role in ("linger", "return", "land")]
         u = _Upload(items, [int(p) for p in plots], _survey_seqs(items), self._centres(plots),
-                    returns[0] if returns else len(items), self._generation)
+                    returns[0] if returns else len(items), self._generation, more)
         self._upload = u
         self._cursor = 0
         return u
@@ -867,18 +936,28 @@ class MavlinkVehicle(VehicleAccounts):
 
     def follow_plan(self, plots: Sequence[int]) -> None:
         """The mission loop's new plan: upload it whole (in flight without a takeoff, started at
-        its first plot), so the autopilot flies it smoothly."""
+        its first plot), so the autopilot flies it smoothly; or as much of it as the autopilot
+        stores (``max_items``), the rest window by window."""
         plots = [int(p) for p in plots]
         if not plots:
             return
+        self._plan = plots
         if not self._started or not self._armed:
             self._ensure_flying(plots)
             return
         self._check_mode(plots[0])  # never take the vehicle back from its pilot or its failsafe
         u = self._upload
-        if u is not None and u.plots[self._cursor:] == plots:
-            return
+        if u is not None:
+            rest = u.plots[self._cursor:]
+            if rest and rest == plots[:len(rest)] and (len(rest) == len(plots) or u.more):
+                return
         self._replan(plots)
+
+    def _plan_from(self, plot: int) -> list[int]:
+        """The plan from ``plot`` on; a plot outside the plan becomes the plan."""
+        if plot not in self._plan:
+            self._plan = [plot]
+        return self._plan[self._plan.index(plot):]
 
     def _replan(self, plots: Sequence[int]) -> None:
         u = self._new_upload(plots, takeoff=False)
@@ -908,19 +987,19 @@ class MavlinkVehicle(VehicleAccounts):
             raise BudgetExceededError(f"battery at {self._battery:.0f} % (below {self.min_battery_pct:.0f} %); "
                                       "the vehicle is returning to launch")
         if not self._started or not self._armed:
-            self._ensure_flying([plot])
+            self._ensure_flying(self._plan_from(plot))
         else:
             self._check_mode(plot)  # never take the vehicle back from its pilot or its failsafe
         u = self._upload
         assert u is not None
         rest = u.plots[self._cursor:]
-        if plot in rest:
+        if plot in rest and not (u.more and plot == u.plots[-1] and len(self._plan_from(plot)) > 1):
             idx = self._cursor + rest.index(plot)
             if idx != self._cursor:  # the loop dropped the plots in between
                 self._cursor = idx
                 self._start_at(u, u.seqs[idx])
-        else:
-            self._replan([plot])
+        else:  # a plot off the upload, or the last of a window: the plan from here goes up
+            self._replan(self._plan_from(plot))
             u, idx = self._upload, 0
             assert u is not None
         before_d, before_e = self._distance, self._energy
@@ -928,12 +1007,14 @@ class MavlinkVehicle(VehicleAccounts):
             self._await(u, idx)
         except _Landed:  # the plan ran out (it ends with a return) while the loop was deciding
             log.warning("the vehicle landed before plot %d: taking off again", plot)
-            self._take_off(u.plots[idx:])
+            self._take_off(self._plan_from(plot))
             u, idx = self._upload, 0
             assert u is not None
             self._await(u, idx)
         self._position = plot
         self._cursor = idx + 1
+        if plot in self._plan:
+            self._plan = self._plan[self._plan.index(plot) + 1:]
         return self._distance - before_d, self._energy - before_e
 
     def _hold_needed_ms(self, u: _Upload, idx: int) -> float:

@@ -322,6 +322,7 @@ class Mission:
             "strategy": strategy.name,
             "strategy_options": dict(self.strategy_options),
             "model": k.initial_model.name,
+            "n_classes": k.initial_model.n_classes,
             "cost_model": cm.name,
             "budget": self.budget,
             "budget_unit": cm.budget_unit,
