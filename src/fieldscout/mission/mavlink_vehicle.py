@@ -211,9 +211,9 @@ class MavlinkVehicle(VehicleAccounts):
         Each uploaded plan ends with a loiter of this long over its last plot, then the return: the
         vehicle waits there for the next plan (while the loop decides and uploads it) and still
         comes home alone if fieldscout or the link stops. At least three times as long as an
-        upload of the plan's items takes at the slowest rate seen so far (in vehicle time: the
-        emulator runs faster than the wall clock), at most ten times ``linger_s``: 500 items over
-        a telemetry radio take tens of seconds.
+        upload of the rest of the plan takes at the rate of the longest upload so far (in vehicle
+        time: the emulator runs faster than the wall clock), at most ten times ``linger_s``: 500
+        items over a telemetry radio take tens of seconds.
     target_system, target_component : int, optional
         The autopilot's ids; default those of the first autopilot HEARTBEAT.
     discover_s : float
@@ -294,7 +294,8 @@ class MavlinkVehicle(VehicleAccounts):
         self._counted: tuple[float, float] | None = None  # last point the distance was counted to
         self._vehicle_ms = 0
         self._clock0: tuple[float, int] | None = None  # wall and vehicle time of the first fix
-        self._item_wall_s = 0.0  # wall seconds an uploaded item took, the slowest upload's
+        self._item_wall_s = 0.0  # wall seconds an uploaded item took, in the longest upload so far
+        self._timed_items = 1
         self._jump_run: list[tuple[float, float, int]] = []
         self.rejected_fixes = 0
         self.foreign_messages = 0
@@ -664,8 +665,9 @@ class MavlinkVehicle(VehicleAccounts):
             if self._serve(items, mission_type, what, t0):
                 if mission_type == m.MAV_MISSION_TYPE_MISSION:
                     self.uploads += 1
-                if items:
-                    self._item_wall_s = max(self._item_wall_s, (time.monotonic() - t0) / count)
+                if count >= self._timed_items:  # the longest upload times an item best
+                    self._timed_items = count
+                    self._item_wall_s = (time.monotonic() - t0) / max(count, 1)
                 return
             self.resends += 1
         raise VehicleError(f"the {what} upload did not complete after {self.retries + 1} attempts "
@@ -782,6 +784,8 @@ class MavlinkVehicle(VehicleAccounts):
             wall = time.monotonic() - self._clock0[0]
             if wall > 0.5:
                 rate = max(1.0, (self._vehicle_ms - self._clock0[1]) / 1000.0 / wall)
+        # the next upload holds at most the rest of the plan (two items a plot), as far as it fits
+        n_items = max(n_items, min(2 * len(self._plan) + 4, self.max_items or 1 << 30))
         need = 3.0 * self._item_wall_s * n_items * rate
         return min(max(self.linger_s, need), 10.0 * self.linger_s)
 
