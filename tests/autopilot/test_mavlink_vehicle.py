@@ -251,6 +251,39 @@ def test_a_plan_longer_than_the_autopilot_stores_is_flown_in_windows(field, laun
     assert_photos_true(emu, field, uav, res)
 
 
+def _detour_m(field, launch, res):
+    """Metres flown beyond the straight way between consecutive photos (and from the launch)."""
+    legs = np.diff([0.0, *[row["distance_m"] for row in res.trace]])
+    straight = [float(field.grid.distance_m(a, b, "euclidean")) for a, b in itertools.pairwise([launch, *res.path])]
+    return float(np.sum(np.maximum(legs - np.asarray(straight) - 1.0, 0.0)))
+
+
+@pytest.mark.parametrize("personality", PERSONALITIES)
+def test_the_vehicle_holds_while_a_long_replan_goes_up(field, launch, personality, monkeypatch):
+    """An autopilot flies on along the old plan during an upload and then back: on the emulator
+    (a few seconds of vehicle time for a hundred items) that cost tens of metres a replan.
+    Held in place (GUIDED / AUTO.LOITER) it flies only the way between its photos."""
+    model = fs.mrf.m1(field.grid, mask=field.mask)
+    truth = model.sample(1, seed=3)[0]
+
+    def fly(hold):
+        if not hold:
+            monkeypatch.setattr(MavlinkVehicle, "_upload_s", lambda self, n: 0.0)
+        with emulated(field, launch, personality, rate_hz=50.0) as (emu, link):
+            with vehicle(link, field, launch, RESERVE, 150.0) as uav:
+                res = run_mission(truth, model, "survey", RESERVE, 150.0, launch=launch, vehicle=uav)
+            assert emu.wait(lambda e: e.landed and not e.armed, 30)
+        assert_photos_true(emu, field, uav, res)
+        return res, uav
+
+    held, uav = fly(hold=True)
+    assert held.summary["replans"] >= 1 and uav.upload_holds >= 1
+    assert _detour_m(field, launch, held) <= 10.0
+    if personality == "ardupilot-copter":  # the same mission not held: the test can fail
+        flown_on, uav = fly(hold=False)
+        assert uav.upload_holds == 0 and _detour_m(field, launch, flown_on) > 20.0
+
+
 def test_a_plan_of_one_plot_the_autopilot_cannot_store_is_refused(field, launch):
     with emulated(field, launch, max_items=3) as (_, link), \
             vehicle(link, field, launch, RESERVE, 120.0, fence="none") as uav:

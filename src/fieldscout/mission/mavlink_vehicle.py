@@ -232,6 +232,8 @@ class MavlinkVehicle(VehicleAccounts):
         Latitude, longitude and altitude AMSL of the vehicle's home.
     arrivals : list of Arrival
     uploads, resends, rejected_fixes : int
+    upload_holds : int
+        In-flight uploads during which the vehicle was held in place (see ``follow_plan``).
     statustexts : deque of str
     """
 
@@ -300,6 +302,7 @@ class MavlinkVehicle(VehicleAccounts):
         self.rejected_fixes = 0
         self.foreign_messages = 0
         self.uploads = 0
+        self.upload_holds = 0
         self.resends = 0
         self._upload: _Upload | None = None
         self.max_items = None if max_items is None else int(max_items)
@@ -779,14 +782,9 @@ class MavlinkVehicle(VehicleAccounts):
     def _linger_s(self, n_items: int) -> float:
         """The loiter that ends a plan of ``n_items``: long enough for a plan as long to be
         uploaded (the next one, while the vehicle waits), in vehicle seconds."""
-        rate = 1.0  # vehicle seconds per wall second
-        if self._clock0 is not None:
-            wall = time.monotonic() - self._clock0[0]
-            if wall > 0.5:
-                rate = max(1.0, (self._vehicle_ms - self._clock0[1]) / 1000.0 / wall)
         # the next upload holds at most the rest of the plan (two items a plot), as far as it fits
         n_items = max(n_items, min(2 * len(self._plan) + 4, self.max_items or 1 << 30))
-        need = 3.0 * self._item_wall_s * n_items * rate
+        need = 3.0 * self._upload_s(n_items)
         return min(max(self.linger_s, need), 10.0 * self.linger_s)
 
     def _window(self, plots: Sequence[int], takeoff: bool) -> list[MissionItem]:
@@ -941,7 +939,8 @@ class MavlinkVehicle(VehicleAccounts):
     def follow_plan(self, plots: Sequence[int]) -> None:
         """The mission loop's new plan: upload it whole (in flight without a takeoff, started at
         its first plot), so the autopilot flies it smoothly; or as much of it as the autopilot
-        stores (``max_items``), the rest window by window."""
+        stores (``max_items``), the rest window by window. During an upload that takes longer
+        than flying a plot, the vehicle holds where it is."""
         plots = [int(p) for p in plots]
         if not plots:
             return
@@ -964,8 +963,28 @@ class MavlinkVehicle(VehicleAccounts):
         return self._plan[self._plan.index(plot):]
 
     def _replan(self, plots: Sequence[int]) -> None:
+        """Upload a plan in flight and start it at its first plot. An autopilot flies on along the
+        old plan while a new one goes up (hundreds of metres for 500 items over a radio, and as
+        many back), so for an upload longer than flying a plot the vehicle holds where it is
+        (GUIDED, PX4's AUTO.LOITER) until the new plan starts."""
+        hold = self._upload_s(min(2 * len(plots) + 4, self.max_items or 1 << 30)) > self.hold_s + 1.0
+        if hold:
+            hold_mode = "AUTO.LOITER" if self.autopilot is Autopilot.PX4 else "GUIDED"
+            self._set_mode(hold_mode)
+            self.upload_holds += 1
         u = self._new_upload(plots, takeoff=False)
+        if hold and self._mode != hold_mode:  # someone else moved the vehicle meanwhile
+            self._check_mode(u.plots[0])
         self._start_at(u, u.seqs[0])
+
+    def _upload_s(self, n_items: int) -> float:
+        """Vehicle seconds an upload of ``n_items`` takes, at the rate of the longest upload so far."""
+        rate = 1.0  # vehicle seconds per wall second
+        if self._clock0 is not None:
+            wall = time.monotonic() - self._clock0[0]
+            if wall > 0.5:
+                rate = max(1.0, (self._vehicle_ms - self._clock0[1]) / 1000.0 / wall)
+        return self._item_wall_s * n_items * rate
 
     def fly_to(self, plot: int) -> tuple[float, float]:
         """Fly to ``plot`` and hold there for its photo; return the measured ``(metres, joules)``.
