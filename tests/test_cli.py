@@ -53,6 +53,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         ("generate", "--count", "0"),
         ("generate", "--model", "m9"),
         ("generate", "--out", "fields.csv"),
+        ("generate", "--classes", "33"),  # more than a truth file stores: refused before sampling
     ]
     (tmp_path / "junk.npy").write_text("not numpy")
     cases.append(("show", "junk.npy"))

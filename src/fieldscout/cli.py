@@ -18,6 +18,7 @@ import numpy as np
 
 from . import __version__
 from .errors import FieldscoutError, InputError
+from .fields.classes import MAX_CLASSES
 from .grid import FieldGrid
 from .mrf import MODELS, PairwiseMRF
 
@@ -60,6 +61,8 @@ def _number_type(kind: type, minimum: float | None = None, exclusive: bool = Fal
 
 
 _positive_int = _number_type(int, 1, what="a positive integer")
+#: abundance classes: as many as a truth file may store
+_classes = _number_type(int, 2, maximum=MAX_CLASSES, what=f"an integer in 2..{MAX_CLASSES}")
 _nonneg_int = _number_type(int, 0, what="an integer >= 0")
 _nonneg_float = _number_type(float, 0.0, what="a number >= 0")
 _positive_float = _number_type(float, 0.0, exclusive=True, what="a number > 0")
@@ -75,7 +78,7 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
                    help=f"plot rows (default {DEFAULT_SHAPE[0]}; a --truth or --field brings its own)")
     p.add_argument("--cols", type=_positive_int, default=None,
                    help=f"plot columns (default {DEFAULT_SHAPE[1]}; a --truth or --field brings its own)")
-    p.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=None,
+    p.add_argument("--classes", type=_classes, default=None,
                    help="abundance classes K (default: the K stored with --truth, else 4)")
     p.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=None,
                    metavar="METRES",
@@ -1032,7 +1035,7 @@ def make_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("show", help="draw one field of a truth file (.npz, or a .npy of fields) as a PNG")
     s.add_argument("fields", help="truth .npz (import-table) or .npy of fields, shape (count, rows, cols)")
     s.add_argument("--index", type=_nonneg_int, default=0, help="which field (default 0)")
-    s.add_argument("--classes", type=_number_type(int, 2, maximum=127, what="an integer in 2..127"), default=None,
+    s.add_argument("--classes", type=_classes, default=None,
                    help="abundance classes K (default: the K stored with the file, else 4)")
     s.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=None,
                    help="plot side in metres; with --plot-length, the width across the rows (default: the size "
@@ -1143,7 +1146,7 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default="fieldscout-campaign", help="output folder (default ./fieldscout-campaign)")
     c.set_defaults(func=_cmd_campaign)
 
-    from .fields import BUILTINS, COMBINE, MAX_CLASSES, RULES
+    from .fields import BUILTINS, COMBINE, RULES
 
     t = sub.add_parser("import-table", help="turn a survey table (counts or scores per quadrat) into a truth .npz",
                        description="Read a survey table into a truth field .npz that stores the classes, the "
@@ -1167,7 +1170,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="categorical values as numbers, e.g. Y=1,N=0 (NUMBER may be NA)")
     t.add_argument("--na", action="append", metavar="TEXT",
                    help="another entry meaning 'not surveyed' (always: NA, empty, '.', '*', NaN, N/A)")
-    t.add_argument("--classes", type=_positive_int, default=None,
+    t.add_argument("--classes", type=_classes, default=None,
                    help=f"abundance classes K, 2..{MAX_CLASSES} (default 4; --builtin: its documented rule)")
     t.add_argument("--thresholds", default=None, help="K-1 ascending cut points, comma-separated")
     t.add_argument("--rule", choices=[r for r in RULES if r != "thresholds"], default="auto",

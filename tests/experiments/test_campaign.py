@@ -1,5 +1,6 @@
 import csv
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -297,6 +298,9 @@ def test_campaign_cli_real_fields(tmp_path):
     md = (tmp_path / "c" / "tables.md").read_text()
     assert "### k3[1]: 5 x 6 plots, 30 inside, K = 3" in md and "### larvae-untreated[0]: 65 x 5 plots" in md
     assert "priors re-estimated from the photos in flight" in md  # --truth learns by default
+    empty = re.compile(r"\| \d+% \|( - \| - \| - \| - \| - \| 0 \|)+")  # a row no mission reached
+    assert not [line for line in md.splitlines() if empty.fullmatch(line)]
+    assert "the rows beyond are left out" in md  # 60 m samples far less than half of the 65 x 5 field
     with open(tmp_path / "c" / "fields.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert [r["n_classes"] for r in rows] == ["3", "3", "4"]

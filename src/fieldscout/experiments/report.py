@@ -271,7 +271,11 @@ def _fraction_md(trows: Sequence[dict[str, Any]], scope: str, model: str, budget
     spent_h = "energy kJ" if unit == "J" else "dist m"
     lines = ["| sampling |" + "".join(f" {s} eps/N | CES | NN | commonest | {spent_h} | n |" for s in strategies),
              "|---|" + "---|---|---|---|---|---|" * len(strategies)]
-    for frac in [f"{f:.2f}" for f in CHECKPOINTS] + ["final"]:
+    fracs = [f"{f:.2f}" for f in CHECKPOINTS]
+    # rows past the largest fraction any strategy's missions reached would be dashes only
+    reached = [f for f in fracs if any((s, f) in by for s in strategies)]
+    shown = fracs[:fracs.index(reached[-1]) + 1] if reached else []
+    for frac in [*shown, "final"]:
         cells = []
         for s in strategies:
             r = by.get((s, frac))
@@ -283,6 +287,9 @@ def _fraction_md(trows: Sequence[dict[str, Any]], scope: str, model: str, budget
                          f"{_num(r['nn_ces'])} | {_num(r['commonest_ces'])} | {_num(spent, 0)} | {r['n']} |")
         label = frac if frac == "final" else f"{100 * float(frac):.0f}%"
         lines.append(f"| {label} |" + "".join(cells))
+    if len(shown) < len(fracs):
+        lines.append(f"\n(No mission sampled more than {100 * float(shown[-1]) if shown else 0:.0f} % of its field at "
+                     "this budget; the rows beyond are left out.)")
     return lines
 
 
