@@ -592,11 +592,13 @@ def _cmd_mission(args: argparse.Namespace) -> int:
                                            fence=args.fence, fence_margin_m=args.fence_margin, **route),
                             write_wpl(geofield, result.launch, result.path, out / "mission.waypoints", **route)]
             items = len(json.loads((out / "mission.plan").read_text())["mission"]["items"])
-            if items > _ARDUPILOT_ITEMS and route["autopilot"].startswith("ardupilot"):
-                print(f"fieldscout: warning: mission.plan holds {items} mission items; an ArduPilot without SD-card "
-                      f"mission storage stores about {_ARDUPILOT_ITEMS} and refuses it (MAV_MISSION_NO_SPACE): fly "
-                      "it with `fieldscout fly`, which uploads it in windows, or plan a smaller --budget",
-                      file=sys.stderr)
+            px4 = route["autopilot"] == "px4"
+            most, who = (_PX4_ITEMS, "a PX4 on a NuttX board") if px4 else \
+                (_ARDUPILOT_ITEMS, "an ArduPilot without SD-card mission storage")
+            if items > most:
+                print(f"fieldscout: warning: mission.plan holds {items} mission items; {who} stores about {most} "
+                      "and refuses it (MAV_MISSION_NO_SPACE): fly it with `fieldscout fly`, which uploads it in "
+                      "windows, or plan a smaller --budget", file=sys.stderr)
     s = result.summary
     print(json.dumps({k: s[k] for k in ("strategy", "observations", "distance_m", "replans", "ces",
                                         "eps_per_plot", "compute_s", "stop_reason")}))
@@ -773,6 +775,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
 #: about this many mission items fit an ArduPilot board without SD-card mission storage
 _ARDUPILOT_ITEMS = 700
+#: PX4's NUM_MISSIONS_SUPPORTED on NuttX boards
+_PX4_ITEMS = 2000
 
 
 def _add_autopilot_args(p: argparse.ArgumentParser, live: bool = False) -> None:

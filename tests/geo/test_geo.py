@@ -1,3 +1,4 @@
+import json
 import subprocess
 import sys
 
@@ -88,3 +89,21 @@ def test_cli_mission_on_a_field(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "fieldscout.cli", "mission", "--field", "nope.kml"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_a_mission_plan_longer_than_the_autopilot_stores_is_warned_about(tmp_path):
+    """The default 4500 m over a hectare photographs 528 plots: 1058 items, more than an ArduPilot
+    without SD-card storage holds (about 700), fewer than PX4's 2000."""
+    ring = [[1.4500, 43.6000], [1.4512, 43.6000], [1.4512, 43.6009], [1.4500, 43.6009], [1.4500, 43.6000]]
+    write_json(tmp_path / "field.geojson", {"type": "Polygon", "coordinates": [ring]})
+    said = {}
+    for autopilot in ("ardupilot-copter", "px4"):
+        out = subprocess.run([sys.executable, "-m", "fieldscout.cli", "mission", "--field", "field.geojson",
+                              "--strategy", "lattice", "--no-learn", "--autopilot", autopilot, "--home-alt", "150",
+                              "--out", autopilot], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        items = json.loads((tmp_path / autopilot / "mission.plan").read_text())["mission"]["items"]
+        assert len(items) > 1000
+        said[autopilot] = out.stderr
+    assert "mission items; an ArduPilot without SD-card mission storage stores about 700" in said["ardupilot-copter"]
+    assert "mission items" not in said["px4"]

@@ -226,9 +226,10 @@ class Emulator(threading.Thread):
         Wall seconds without a ground-station HEARTBEAT after which a flying vehicle returns (RTL).
     faults : Faults, optional
     system_id, component_id : int
-    max_items : int
+    max_items : int, optional
         Most items of one mission type the vehicle stores; a longer upload gets
-        MAV_MISSION_NO_SPACE (ArduPilot on a board without SD-card mission storage holds about 700).
+        MAV_MISSION_NO_SPACE. Default: 700 for ArduPilot (a board without SD-card mission
+        storage holds about that many), 2000 for PX4 (``NUM_MISSIONS_SUPPORTED`` on NuttX boards).
 
     Attributes
     ----------
@@ -254,7 +255,7 @@ class Emulator(threading.Thread):
                  gps_fix_type: int = 3, battery_pct: float = 100.0, battery_drain_pct_per_min: float = 3.0,
                  px4_takeoff_required: bool = False, gcs_failsafe_s: float | None = 5.0,
                  faults: Faults | None = None, system_id: int = 1, component_id: int = 1,
-                 max_items: int = 700):
+                 max_items: int | None = None):
         super().__init__(daemon=True, name=f"fieldscout-emulator-{port}")
         if personality not in ("ardupilot-copter", "px4"):
             raise InputError(f"the emulator flies 'ardupilot-copter' or 'px4', not {personality!r}")
@@ -279,7 +280,7 @@ class Emulator(threading.Thread):
         self.gcs_failsafe_s = gcs_failsafe_s
         self.faults = faults or Faults()
         self.sysid, self.compid = int(system_id), int(component_id)
-        self.max_items = int(max_items)
+        self.max_items = int(max_items) if max_items is not None else (2000 if personality == "px4" else 700)
         self.rtl_alt = 30.0 if self.px4 else 15.0
         lat0 = math.radians(self.origin[0])
         # metres per degree at home (WGS84 radii of curvature): exact enough over a field
