@@ -1,5 +1,6 @@
 import doctest
 import json
+import os
 import subprocess
 import sys
 import zipfile
@@ -280,6 +281,12 @@ def test_save_and_load_round_trip(tmp_path):
     assert back.classes.dtype == np.int8 and not back.classes.flags.writeable
     assert back.class_shares().tolist() == pytest.approx([0.2, 0.4, 0.4])
     assert load_truth(tmp_path / "t.npz", 3).n_classes == 3
+    umask = os.umask(0o022)
+    try:
+        save_truth(truth, tmp_path / "shared.npz")
+    finally:
+        os.umask(umask)
+    assert (tmp_path / "shared.npz").stat().st_mode & 0o777 == 0o644  # as any file the user writes, not 0600
 
 
 def test_stored_k_is_refused_on_mismatch(tmp_path):

@@ -163,6 +163,12 @@ DEFAULT_CLASSES = 4
 DEFAULT_SHAPE = (17, 25)
 
 
+def _contradicted_shape(args: argparse.Namespace, shape: tuple[int, int]) -> list[str]:
+    """The --rows / --cols given that ``shape`` contradicts, as ``["--rows 10"]``."""
+    flags = (("--rows", args.rows, shape[0]), ("--cols", args.cols, shape[1]))
+    return [f"{flag} {given}" for flag, given, real in flags if given is not None and given != real]
+
+
 def _take_shape(args: argparse.Namespace, shape: tuple[int, int] | None, what: str) -> None:
     """``args.rows, args.cols`` become ``shape`` (a truth's, a boundary's; None: the flags or the
     defaults); a --rows or --cols that contradicts it is an error, not ignored."""
@@ -170,8 +176,7 @@ def _take_shape(args: argparse.Namespace, shape: tuple[int, int] | None, what: s
         args.rows = DEFAULT_SHAPE[0] if args.rows is None else args.rows
         args.cols = DEFAULT_SHAPE[1] if args.cols is None else args.cols
         return
-    flags = (("--rows", args.rows, shape[0]), ("--cols", args.cols, shape[1]))
-    wrong = [f"{flag} {given}" for flag, given, real in flags if given is not None and given != real]
+    wrong = _contradicted_shape(args, shape)
     if wrong:
         raise InputError(f"{' '.join(wrong)}: {what} is {shape[0]} x {shape[1]} plots; leave --rows and --cols out")
     args.rows, args.cols = int(shape[0]), int(shape[1])
@@ -470,6 +475,23 @@ def _refuse_links(out: Path, names: Sequence[str]) -> None:
             raise InputError(f"{out / name} is a symbolic link; fieldscout does not write through links")
 
 
+def _refuse_unfinished(out: Path, force: bool) -> None:
+    """An unfinished mission in ``out`` is resumed, not replaced, unless ``--force``; one that
+    stopped before its first photo (a refused pre-flight check) has nothing to lose."""
+    from .mission import read_journal
+
+    journal = out / "journal.jsonl"
+    if force or not journal.exists() or (out / "summary.json").exists():
+        return
+    try:
+        photos = len(read_journal(journal).observations)
+    except FieldscoutError:
+        photos = 1  # not ours to judge: keep it
+    if photos:
+        raise InputError(f"{out} holds an unfinished mission ({photos} photos): resume it with --resume {out}, "
+                         "or pass --force to start over")
+
+
 def _refuse_replacing_another_mission(out: Path, flags: dict[str, Any]) -> None:
     """A finished mission in ``out`` is replaced only by the same mission (the same command gives
     the same flight) or with ``--force``; a summary.json without a journal is not ours to replace."""
@@ -512,10 +534,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     else:
         _refuse_unused_flags(args, field_flags=True)
         out = Path(args.out)
-        journal_path = out / "journal.jsonl"
-        if journal_path.exists() and not (out / "summary.json").exists() and not args.force:
-            raise InputError(f"{out} holds an unfinished mission: resume it with --resume {out}, "
-                             "or pass --force to start over")
+        _refuse_unfinished(out, args.force)
         if args.field:
             args.field = str(Path(args.field).resolve())  # the journal must work from any folder
         truth_mask = None
@@ -568,6 +587,12 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         finally:
             progress.close()
         result.summary.update(noise=args.noise, truth_source=args.truth_source)  # what the library cannot know
+        if geofield is not None:  # where the pilot puts the vehicle down
+            import math
+
+            lon, lat = (float(x) for x in geofield.centres_lonlat([result.launch])[0])
+            result.summary.update(launch_lat_lon=[lat, lon],
+                                  rows_bearing_deg=round((90.0 - math.degrees(geofield.theta)) % 180.0, 6))
         written = write_mission_outputs(result, out)
         if geofield is not None:
             import warnings
@@ -609,6 +634,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
 def _cmd_fly(args: argparse.Namespace) -> int:
     """``fieldscout fly``: the mission of ``fieldscout mission`` on a live (or emulated) autopilot."""
     import json
+    import math
 
     from ._io import FolderLock
     from .costs import get_cost_model
@@ -660,6 +686,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         saved = contents.header.get("fly")
         if not isinstance(saved, dict):
             raise InputError(f"{out / 'journal.jsonl'}: not the journal of a `fieldscout fly` mission")
+        if (out / "summary.json").exists():
+            raise InputError(f"--resume {out}: that flight is finished (summary.json); nothing to resume")
         for key in fly_keys:
             setattr(args, key, saved.get(key, getattr(args, key)))
     else:
@@ -668,9 +696,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         for flag, value in (("--field", args.field), ("--camera", args.camera)):
             if not value:
                 raise InputError(f"fly needs {flag} (or --resume DIR)")
-        if (out / "journal.jsonl").exists() and not (out / "summary.json").exists() and not args.force:
-            raise InputError(f"{out} holds an unfinished mission: resume it with --resume {out}, "
-                             "or pass --force to start over")
+        _refuse_unfinished(out, args.force)
+        if (out / "summary.json").exists() and not args.force:  # a real flight is not flown the same twice
+            raise InputError(f"{out} holds a finished flight: choose another --out, or pass --force to replace it")
         args.field = str(Path(args.field).resolve())
     kind, camera, camera_opts = load_camera(args.camera, args.camera_option)
     if kind == "sim":
@@ -708,6 +736,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                "map_prob_northup.tif")
     _refuse_links(out, (*MISSION_OUTPUTS, *rasters))
     total = _photo_limit(mission, model)
+    launch_lon, launch_lat = (float(x) for x in geofield.centres_lonlat([launch])[0])
     link = args.connect
     emulator = None
     with FolderLock(out, "mission folder"):
@@ -755,7 +784,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                      "rejected_fixes": vehicle.rejected_fixes,
                                      "photos_confirmed_by_current": sum(a.confirmed_by == "current"
                                                                         for a in vehicle.arrivals)}
-        result.summary.update(noise=args.noise, truth_source=args.truth_source)
+        result.summary.update(noise=args.noise, truth_source=args.truth_source,
+                              launch_lat_lon=[launch_lat, launch_lon],
+                              rows_bearing_deg=round((90.0 - math.degrees(geofield.theta)) % 180.0, 6))
         written = write_mission_outputs(result, out)
         route = {"altitude_m": args.altitude, "hold_s": args.hold, "autopilot": vehicle.autopilot.value,
                  "home_alt_m": vehicle.home_alt_m if vehicle.home_alt_m is not None else args.home_alt or 0.0,
@@ -879,8 +910,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             raise InputError(f"--budgets takes comma-separated numbers >= 0, got {args.budgets!r}")
     fields: dict[str, Any] = {}
     if args.truth:
-        if args.rows is not None or args.cols is not None:
-            raise InputError("--rows and --cols size sampled fields; each --truth field brings its own grid")
+        if args.count is not None:
+            raise InputError("--count sizes sampled campaigns; --truth flies every field of its files")
         # real fields: each keeps its grid, K (stored; --classes only for a legacy .npy) and mask,
         # and is flown under every --model
         for item in (x.strip() for spec in args.truth for x in spec.split(",")):
@@ -905,6 +936,15 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             fields[name] = truth
         if not fields:
             raise InputError("--truth names no field")
+        for name, truth in fields.items():  # a flag the fields contradict is an error, not ignored
+            rows, cols = truth.classes.shape[1:]
+            wrong = _contradicted_shape(args, (rows, cols))
+            if wrong:
+                raise InputError(f"{' '.join(wrong)}: --truth {name} is {rows} x {cols} plots; leave --rows and "
+                                 "--cols out")
+            if args.classes is not None and truth.n_classes != args.classes:
+                raise InputError(f"--classes {args.classes}: --truth {name} stores K = {truth.n_classes}; leave "
+                                 "--classes out")
         priors: list[str] | None = models
     else:
         classes = 4 if args.classes is None else args.classes
@@ -914,7 +954,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                              f"plans over at most {MAX_PLOTS:,}")
         for i, m in enumerate(models):
             model = MODELS[m](FieldGrid(args.rows, args.cols, *_plot_sizes(args)), n_classes=classes)
-            fields[m] = model.sample(args.count, seed=args.seed + 7919 * i).astype(np.int64)
+            fields[m] = model.sample(150 if args.count is None else args.count,
+                                     seed=args.seed + 7919 * i).astype(np.int64)
         priors = None
     out = Path(args.out)
     budget = None if budgets is not None else (cm.default_budget if args.budget is None else args.budget)
@@ -1125,7 +1166,8 @@ def make_parser() -> argparse.ArgumentParser:
                    help="real fields instead of sampled ones: .npz truth files (their stored K and mask), legacy "
                    ".npy arrays (F, rows, cols) (K = --classes) or builtin:NAME (builtin:larvae,builtin:weeds); "
                    "each field keeps its grid and is flown under every --model")
-    c.add_argument("--count", type=_positive_int, default=150, help="fields per model when sampling (150)")
+    c.add_argument("--count", type=_positive_int, default=None,
+                   help="fields per model when sampling (default 150; --truth flies every field of its files)")
     c.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     c.add_argument("--strategies", default=",".join(STRATEGIES),
                    help="comma-separated strategy specs, NAME or NAME(key=value,...), e.g. "

@@ -87,6 +87,14 @@ def test_fly_resumes_an_interrupted_flight(folder, field, launch):
     journal = read_journal(d / "journal.jsonl")
     assert s["observations"] == len(journal.observations) > k
     assert emu.landed
+    # a finished flight is a record: neither resumed nor flown over without --force
+    before = (d / "summary.json").read_bytes()
+    anew = ("fly", "--connect", link, "--field", "f.geojson", "--camera", "sim:truth.npy", "--out", "run", *FLY)
+    for again in (("fly", "--resume", "run", "--connect", link), anew):
+        out = cli(*again, cwd=folder)
+        assert out.returncode == 2 and "finished" in out.stderr and len(out.stderr.strip().splitlines()) == 1, \
+            out.stderr
+    assert (d / "summary.json").read_bytes() == before
 
 
 def test_bad_fly_flags_are_one_line_exit_2(folder):

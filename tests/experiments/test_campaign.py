@@ -279,8 +279,11 @@ def test_campaign_cli_bad_input(tmp_path):
                   ["--strategies", "replanning(n_goals=0)"], ["--strategies", "replanning(x=1"],
                   ["--launches", "edges"], ["--launches", "random:0"], ["--budgets", "100,abc"],
                   ["--budgets", "100,-5"], ["--budget", "100", "--budgets", "200"], ["--truth", "builtin:nope"],
-                  ["--truth", "builtin:larvae-untreated", "--rows", "10"]):
-        out = _cli(["--count", "1", *extra, "--out", "c"], tmp_path, timeout=120)
+                  ["--truth", "builtin:larvae-untreated", "--rows", "10"],
+                  ["--truth", "builtin:larvae-untreated", "--classes", "5"],  # it stores K = 4
+                  ["--truth", "builtin:larvae-untreated", "--count", "2"]):  # it flies its own fields
+        sampled = [] if "--truth" in extra else ["--count", "1"]
+        out = _cli([*sampled, *extra, "--out", "c"], tmp_path, timeout=120)
         assert out.returncode == 2, (extra, out.stderr)
         assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr, (extra, out.stderr)
         assert not (tmp_path / "c").exists(), extra  # nothing written, not even the folder
@@ -291,7 +294,7 @@ def test_campaign_cli_real_fields(tmp_path):
     k3 = fs.mrf.m1(fs.FieldGrid(5, 6), n_classes=3).sample(2, seed=9).astype(np.int8)
     fs.fields.save_truth(TruthFields(k3, np.ones(k3.shape, bool), 3, ClassRule("unstated", (), 3)),
                          tmp_path / "k3.npz")
-    out = _cli(["--truth", "k3.npz,builtin:larvae-untreated", "--classes", "5", "--strategies", "lattice,random",
+    out = _cli(["--truth", "k3.npz,builtin:larvae-untreated", "--strategies", "lattice,random",
                 "--budgets", "30,60", "--launches", "random:2", "--workers", "1", "--out", "c"], tmp_path, timeout=600)
     assert out.returncode == 0, out.stderr
     assert "wrote" in out.stdout and "24 missions" in out.stdout  # 3 fields x 2 launches x 2 budgets x 2 strategies

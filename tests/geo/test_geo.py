@@ -86,6 +86,11 @@ def test_cli_mission_on_a_field(tmp_path):
     assert out.returncode == 0, out.stderr
     for name in ("map.tif", "map.geojson", "mission.plan", "mission.waypoints", "summary.json"):
         assert (tmp_path / "o" / name).exists()
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    lat, lon = summary["launch_lat_lon"]  # where the pilot puts the vehicle down
+    assert min(p[1] for p in RING) <= lat <= max(p[1] for p in RING)
+    assert min(p[0] for p in RING) <= lon <= max(p[0] for p in RING)
+    assert 0 <= summary["rows_bearing_deg"] < 180
     bad = subprocess.run([sys.executable, "-m", "fieldscout.cli", "mission", "--field", "nope.kml"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

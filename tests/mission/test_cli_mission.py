@@ -110,6 +110,21 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
         assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in out.stderr, (args, out.stderr)
 
 
+def test_a_mission_stopped_before_its_first_photo_is_started_over(tmp_path):
+    """A journal with its header only (a refused pre-flight check) holds nothing to resume."""
+    ok = cli("--strategy", "lattice", "--budget", "30", "--out", "run", cwd=tmp_path)
+    assert ok.returncode == 0, ok.stderr
+    journal = tmp_path / "run" / "journal.jsonl"
+    lines = journal.read_text().splitlines(keepends=True)
+    journal.write_text("".join(lines[:3]))  # the header, the first plan and its first photo
+    (tmp_path / "run" / "summary.json").unlink()
+    refused = cli("--strategy", "lattice", "--budget", "30", "--out", "run", cwd=tmp_path)
+    assert refused.returncode == 2 and "1 photos" in refused.stderr and "--resume" in refused.stderr
+    journal.write_text(lines[0])
+    again = cli("--strategy", "lattice", "--budget", "30", "--out", "run", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+
+
 def test_a_bad_setting_leaves_a_finished_mission_untouched(tmp_path):
     ok = cli("--strategy", "lattice", "--out", "done", cwd=tmp_path)
     assert ok.returncode == 0, ok.stderr

@@ -215,6 +215,9 @@ def save_truth(truth: TruthFields, path: str | Path) -> Path:
         try:
             with os.fdopen(fd, "wb") as f:
                 np.savez_compressed(f, **arrays)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would hide the field from its other users
             os.replace(tmp, p)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

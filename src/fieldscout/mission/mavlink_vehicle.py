@@ -856,8 +856,9 @@ class MavlinkVehicle(VehicleAccounts):
         d = float(geodesic_m(self.home[0], self.home[1], *self._launch_ll))
         if d > self.launch_tolerance_m:
             r, c = self.grid.rowcol(self._launch)
-            raise PreflightError(f"the vehicle's home is {d:,.0f} m from the launch plot (row {r}, col {c}); "
-                                 f"carry it there (at most {self.launch_tolerance_m:.0f} m)")
+            lat, lon = self._launch_ll
+            raise PreflightError(f"the vehicle's home is {d:,.0f} m from the launch plot (row {r}, col {c}, at "
+                                 f"{lat:.6f}, {lon:.6f}); carry it there (at most {self.launch_tolerance_m:.0f} m)")
 
     def _send_fence_and_rally(self) -> None:
         m = self._mav
