@@ -98,10 +98,12 @@ class FolderLock:
         self.folder = Path(folder)
         self.what = what
         self._fd: int | None = None
+        self._created = False
 
     def __enter__(self) -> FolderLock:
         import fcntl
 
+        self._created = not self.folder.exists()
         self.folder.mkdir(parents=True, exist_ok=True)
         path = self.folder / ".fieldscout.lock"
         try:
@@ -120,3 +122,10 @@ class FolderLock:
         if self._fd is not None:
             os.close(self._fd)  # closing the descriptor releases the lock
             self._fd = None
+            # a command refused before it wrote anything leaves no folder it made behind
+            if self._created and [p.name for p in self.folder.iterdir()] == [".fieldscout.lock"]:
+                try:
+                    (self.folder / ".fieldscout.lock").unlink()
+                    self.folder.rmdir()
+                except OSError:
+                    pass  # someone else is using it now: theirs

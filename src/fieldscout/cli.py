@@ -8,6 +8,7 @@ status 2, and nothing already computed or written is lost.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 from collections.abc import Sequence
@@ -456,9 +457,27 @@ def _resume_flags(out: Path, args: argparse.Namespace):
     flags = contents.header.get("cli")
     if not isinstance(flags, dict) or not set(_MISSION_FLAGS) - set(_LATER_FLAGS) <= set(flags):
         raise InputError(f"{out / 'journal.jsonl'}: the header does not hold the command line's settings")
+    # a flag given with --resume that the journal contradicts would be silently dropped: refuse it
+    given = getattr(args, "given", {})
+    changed = [f"{given[key]} {getattr(args, key)}" for key in _MISSION_FLAGS
+               if key in given and json.dumps(getattr(args, key)) != json.dumps(flags.get(key))]
+    if changed:
+        raise InputError(f"{', '.join(changed)}: a resumed mission keeps the settings it was started with; leave "
+                         "them out, or start a new mission in another --out")
     for key in _MISSION_FLAGS:
         setattr(args, key, flags.get(key))
     return contents
+
+
+def _given_flags(parser: argparse.ArgumentParser, command: str, argv: Sequence[str]) -> dict[str, str]:
+    """The destinations of the options written on the command line, each with the option used."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[command]
+    given = {}
+    for action in sub._actions:
+        for option in action.option_strings:
+            if any(word == option or word.startswith(option + "=") for word in argv):
+                given[action.dest] = option
+    return given
 
 
 #: Every file a mission may write in its folder.
@@ -688,6 +707,12 @@ def _cmd_fly(args: argparse.Namespace) -> int:
             raise InputError(f"{out / 'journal.jsonl'}: not the journal of a `fieldscout fly` mission")
         if (out / "summary.json").exists():
             raise InputError(f"--resume {out}: that flight is finished (summary.json); nothing to resume")
+        changed = [f"{args.given[key]} {getattr(args, key)}" for key in fly_keys
+                   if key in getattr(args, "given", {}) and key in saved
+                   and json.dumps(getattr(args, key)) != json.dumps(saved[key])]
+        if changed:
+            raise InputError(f"{', '.join(changed)}: a resumed flight keeps the settings it was started with; leave "
+                             "them out, or start a new flight in another --out")
         for key in fly_keys:
             setattr(args, key, saved.get(key, getattr(args, key)))
     else:
@@ -1233,6 +1258,7 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
+    args.given = _given_flags(parser, args.command, sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
     try:
         return int(args.func(args) or 0)

@@ -77,6 +77,8 @@ def test_fly_resumes_an_interrupted_flight(folder, field, launch):
     refused = cli("fly", "--connect", link, "--field", "f.geojson", "--camera", "sim:truth.npy", "--out", "run",
                   *FLY, cwd=folder)
     assert refused.returncode == 2 and "--resume" in refused.stderr
+    changed = cli("fly", "--resume", "run", "--connect", link, "--altitude", "35", cwd=folder)
+    assert changed.returncode == 2 and "--altitude 35.0: a resumed flight keeps" in changed.stderr, changed.stderr
     emu, link = emulator(field, launch)  # the vehicle back on the ground, a new link
     try:
         resumed = cli("fly", "--resume", "run", "--connect", link, cwd=folder)
@@ -119,6 +121,7 @@ def test_bad_fly_flags_are_one_line_exit_2(folder):
         assert out.returncode == 2 and len(lines) == 1 and "error" in lines[0], (args, out.stderr)
         if args[1] == "--connect" and not args[2].startswith("udp:127"):
             assert args[2] in lines[0] and "link" in lines[0], lines[0]  # it names the link it could not open
+        assert not (folder / "fieldscout-fly").exists(), args  # a refused flight leaves no empty folder
 
 
 def test_mission_writes_files_for_the_autopilot_asked_for(folder):

@@ -65,6 +65,8 @@ def test_resume_after_kill_gives_the_uninterrupted_map(tmp_path, args):
         fh.write('{"type":"observation","step":')
     refused = cli(*args, "--out", "crashed", cwd=tmp_path)
     assert refused.returncode == 2 and "--resume" in refused.stderr
+    changed = cli("--resume", "crashed", "--budget", "9999", cwd=tmp_path)  # not silently dropped
+    assert changed.returncode == 2 and "--budget 9999.0: a resumed mission keeps the settings" in changed.stderr
     resumed = cli("--resume", "crashed", cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr
     a = json.loads((tmp_path / "full" / "summary.json").read_text())
