@@ -113,7 +113,7 @@ def _use_stored_plot_sizes(args: argparse.Namespace, source: str, width: float |
         given = getattr(args, key, None)
         if given is not None and not math.isclose(float(given), stored, rel_tol=1e-9):
             raise InputError(f"{flag} {given:g} contradicts the plot {what} of {stored:g} m stored with {source}; "
-                             "leave the flag out to fly the stored size")
+                             "leave the flag out to use the stored size")
         setattr(args, key, float(stored))
 
 
@@ -1255,11 +1255,22 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _CliLogFormat(logging.Formatter):
+    """Log lines as the command's own warnings read: ``fieldscout: warning: ...`` (the module
+    named only at --log-level INFO and DEBUG)."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        where = f" ({record.name})" if record.levelno < logging.WARNING else ""
+        return f"fieldscout: {record.levelname.lower()}{where}: {record.getMessage()}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
     args.given = _given_flags(parser, args.command, sys.argv[1:] if argv is None else argv)
-    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    handler = logging.StreamHandler()
+    handler.setFormatter(_CliLogFormat())
+    logging.basicConfig(level=args.log_level, handlers=[handler])
     try:
         return int(args.func(args) or 0)
     except FieldscoutError as exc:

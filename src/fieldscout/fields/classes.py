@@ -140,7 +140,7 @@ class ClassRule:
     def describe(self) -> str:
         """The rule in one line, e.g. ``"zero-aware: 0 | 1 | 2-3 | 4+"``."""
         if self.kind == "unstated":
-            return f"unstated ({self.n_classes} classes; a legacy file without a rule)"
+            return f"unstated ({self.n_classes} classes given as such: sampled fields, or a legacy file)"
         return f"{self.kind}: " + " | ".join(self.labels())
 
     def to_dict(self) -> dict[str, Any]:
