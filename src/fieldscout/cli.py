@@ -1284,7 +1284,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("fieldscout: error: out of memory (the input is too large for this machine)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("fieldscout: interrupted", file=sys.stderr)
+        hint = ""
+        if args.command in ("mission", "fly"):
+            folder = args.resume or args.out
+            if (Path(folder) / "journal.jsonl").exists() and not (Path(folder) / "summary.json").exists():
+                hint = f": every photo so far is in {folder}/journal.jsonl; go on with `fieldscout {args.command} " \
+                       f"--resume {folder}`"
+        print(f"fieldscout: interrupted{hint}", file=sys.stderr)
         return 130
 
 

@@ -47,6 +47,19 @@ def _kill_midway(args, d, cwd, min_lines):
     assert not (d / "summary.json").exists(), "the mission finished before it could be killed"
 
 
+def test_ctrl_c_says_how_to_go_on(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "fieldscout.cli", "mission", "--strategy", "random", "--out", "run"],
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    journal = tmp_path / "run" / "journal.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 25):
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert not (tmp_path / "run" / "summary.json").exists(), "the mission finished before the interrupt"
+    assert proc.returncode == 130 and "fieldscout mission --resume run" in err.splitlines()[-1], err
+
+
 @pytest.mark.parametrize("args", [
     ["--strategy", "replanning", "--model", "m2"],
     ["--strategy", "greedy-constrained", "--model", "m2"],
