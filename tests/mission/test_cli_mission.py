@@ -48,11 +48,14 @@ def _kill_midway(args, d, cwd, min_lines):
 
 
 def test_ctrl_c_says_how_to_go_on(tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "fieldscout.cli", "mission", "--strategy", "random", "--out", "run"],
+    # a slow mission (it re-plans over 2500 plots), so that the interrupt comes before its end even on a
+    # loaded machine
+    proc = subprocess.Popen([sys.executable, "-m", "fieldscout.cli", "mission", "--strategy", "replanning", "--rows",
+                             "50", "--cols", "50", "--budget", "1200", "--out", "run"],
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     journal = tmp_path / "run" / "journal.jsonl"
     deadline = time.time() + 120
-    while time.time() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 25):
+    while time.time() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 5):
         time.sleep(0.005)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
