@@ -52,7 +52,9 @@ def test_ctrl_c_says_how_to_go_on(tmp_path):
     # loaded machine
     proc = subprocess.Popen([sys.executable, "-m", "fieldscout.cli", "mission", "--strategy", "replanning", "--rows",
                              "50", "--cols", "50", "--budget", "1200", "--out", "run"],
-                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            # a run in the background inherits SIGINT ignored: Ctrl-C would never reach it
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     journal = tmp_path / "run" / "journal.jsonl"
     deadline = time.time() + 120
     while time.time() < deadline and not (journal.exists() and journal.read_text().count("\n") >= 5):
