@@ -607,11 +607,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
             progress.close()
         result.summary.update(noise=args.noise, truth_source=args.truth_source)  # what the library cannot know
         if geofield is not None:  # where the pilot puts the vehicle down
-            import math
-
             lon, lat = (float(x) for x in geofield.centres_lonlat([result.launch])[0])
-            result.summary.update(launch_lat_lon=[lat, lon],
-                                  rows_bearing_deg=round((90.0 - math.degrees(geofield.theta)) % 180.0, 6))
+            result.summary.update(launch_lat_lon=[lat, lon], rows_bearing_deg=round(geofield.rows_bearing_deg, 6))
         written = write_mission_outputs(result, out)
         if geofield is not None:
             import warnings
@@ -653,7 +650,6 @@ def _cmd_mission(args: argparse.Namespace) -> int:
 def _cmd_fly(args: argparse.Namespace) -> int:
     """``fieldscout fly``: the mission of ``fieldscout mission`` on a live (or emulated) autopilot."""
     import json
-    import math
 
     from ._io import FolderLock
     from .costs import get_cost_model
@@ -811,7 +807,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                                                         for a in vehicle.arrivals)}
         result.summary.update(noise=args.noise, truth_source=args.truth_source,
                               launch_lat_lon=[launch_lat, launch_lon],
-                              rows_bearing_deg=round((90.0 - math.degrees(geofield.theta)) % 180.0, 6))
+                              rows_bearing_deg=round(geofield.rows_bearing_deg, 6))
         written = write_mission_outputs(result, out)
         route = {"altitude_m": args.altitude, "hold_s": args.hold, "autopilot": vehicle.autopilot.value,
                  "home_alt_m": vehicle.home_alt_m if vehicle.home_alt_m is not None else args.home_alt or 0.0,

@@ -339,6 +339,11 @@ class GeoField:
     source_crs: str = "EPSG:4326"
 
     @property
+    def rows_bearing_deg(self) -> float:
+        """Compass bearing of the rows (the grid's x axis), degrees in [0, 180)."""
+        return (90.0 - math.degrees(self.theta)) % 180.0
+
+    @property
     def axes(self) -> tuple[NDArray, NDArray]:
         """Unit vectors in UTM of increasing column (along rows) and increasing row (across)."""
         eu = np.array([math.cos(self.theta), math.sin(self.theta)])

@@ -782,8 +782,7 @@ class MavlinkVehicle(VehicleAccounts):
     def _linger_s(self, n_items: int) -> float:
         """The loiter that ends a plan of ``n_items``: long enough for a plan as long to be
         uploaded (the next one, while the vehicle waits), in vehicle seconds."""
-        # the next upload holds at most the rest of the plan (two items a plot), as far as it fits
-        n_items = max(n_items, min(2 * len(self._plan) + 4, self.max_items or 1 << 30))
+        n_items = max(n_items, self._items_of(len(self._plan)))  # the next upload: at most the rest of the plan
         need = 3.0 * self._upload_s(n_items)
         return min(max(self.linger_s, need), 10.0 * self.linger_s)
 
@@ -818,11 +817,12 @@ class MavlinkVehicle(VehicleAccounts):
                 log.warning("the autopilot stores at most %d mission items (MAV_MISSION_NO_SPACE for %d): "
                             "the plan goes up in windows", cap, len(items))
                 self.max_items = cap
-        more = len(_survey_seqs(items)) < len(plots)
-        plots = [int(p) for p in plots[:len(_survey_seqs(items))]]
+        seqs = _survey_seqs(items)
+        more = len(seqs) < len(plots)
+        plots = [int(p) for p in plots[:len(seqs)]]
         self._generation += 1
         returns = [it.seq for it in items if it.role in ("linger", "return", "land")]
-        u = _Upload(items, [int(p) for p in plots], _survey_seqs(items), self._centres(plots),
+        u = _Upload(items, plots, seqs, self._centres(plots),
                     returns[0] if returns else len(items), self._generation, more)
         self._upload = u
         self._cursor = 0
@@ -968,7 +968,7 @@ class MavlinkVehicle(VehicleAccounts):
         old plan while a new one goes up (hundreds of metres for 500 items over a radio, and as
         many back), so for an upload longer than flying a plot the vehicle holds where it is
         (GUIDED, PX4's AUTO.LOITER) until the new plan starts."""
-        hold = self._upload_s(min(2 * len(plots) + 4, self.max_items or 1 << 30)) > self.hold_s + 1.0
+        hold = self._upload_s(self._items_of(len(plots))) > self.hold_s + 1.0
         if hold:
             hold_mode = "AUTO.LOITER" if self.autopilot is Autopilot.PX4 else "GUIDED"
             self._set_mode(hold_mode)
@@ -977,6 +977,11 @@ class MavlinkVehicle(VehicleAccounts):
         if hold and self._mode != hold_mode:  # someone else moved the vehicle meanwhile
             self._check_mode(u.plots[0])
         self._start_at(u, u.seqs[0])
+
+    def _items_of(self, n_plots: int) -> int:
+        """About how many items an upload of a plan of ``n_plots`` holds: two a plot and a few
+        more, as far as the autopilot stores them."""
+        return min(2 * n_plots + 4, self.max_items or 1 << 30)
 
     def _upload_s(self, n_items: int) -> float:
         """Vehicle seconds an upload of ``n_items`` takes, at the rate of the longest upload so far."""
