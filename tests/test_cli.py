@@ -54,6 +54,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         ("generate", "--model", "m9"),
         ("generate", "--out", "fields.csv"),
         ("generate", "--classes", "33"),  # more than a truth file stores: refused before sampling
+        ("generate", "--sweeps", "0"),  # a uniform random field, not a Gibbs sample
     ]
     (tmp_path / "junk.npy").write_text("not numpy")
     cases.append(("show", "junk.npy"))

@@ -367,6 +367,18 @@ class _Progress:
             print(file=sys.stderr)
 
 
+_LAUNCH_HELP = ("launch plot, row 0 at the top as in the arrays (default: the bottom-left corner, or the nearest "
+                "plot inside the field)")
+
+
+def _refuse_other_launch(args: argparse.Namespace, model: Any, mission: Any) -> None:
+    """``--launch`` given with ``--resume`` must be where the journaled mission took off."""
+    if args.launch is not None and _launch_plot(args.launch, model) != mission.launch_plot(model):
+        row, col = divmod(mission.launch_plot(model), model.grid.shape[1])
+        raise InputError(f"--launch {args.launch}: the resumed mission took off from {row},{col}; leave --launch "
+                         "out, or start a new mission in another --out")
+
+
 def _launch_plot(text: str | None, model: Any) -> int | None:
     """``--launch ROW,COL`` (row 0 at the top, as in the arrays) as a plot index, checked."""
     if text is None:
@@ -581,6 +593,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     # every setting is checked before anything in the output folder changes
     if contents is not None:
         mission = Mission.from_config(contents.header["mission"])
+        _refuse_other_launch(args, model, mission)
     else:
         mission = Mission(*_strategy_name_options(args), args.cost_model, args.budget, args.seed,
                           launch=_launch_plot(args.launch, model), sampling_limit=args.sampling_limit,
@@ -736,10 +749,12 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     args.classes = model.n_classes
     if contents is not None:
         mission = Mission.from_config(contents.header["mission"])
+        _refuse_other_launch(args, model, mission)
     else:  # a live vehicle keeps the way home whatever the model: so must the plans
         cm = get_cost_model(args.cost_model).with_return_reserve()
         mission = Mission(*_strategy_name_options(args), cm, args.budget, args.seed,
-                          sampling_limit=args.sampling_limit, learn=bool(args.learn))
+                          launch=_launch_plot(args.launch, model), sampling_limit=args.sampling_limit,
+                          learn=bool(args.learn))
     sensor = None
     if kind == "sim":
         index = int(args.camera.partition("#")[2] or 0)
@@ -1093,7 +1108,8 @@ def make_parser() -> argparse.ArgumentParser:
     _add_model_args(g)
     g.add_argument("--count", type=_positive_int, default=10, help="number of fields (default 10)")
     g.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
-    g.add_argument("--sweeps", type=_nonneg_int, default=None, help="Gibbs sweeps (default 200)")
+    g.add_argument("--sweeps", type=_positive_int, default=None,
+                   help="Gibbs sweeps from a uniformly random start (default 200)")
     g.add_argument("--out", default="fields.npz", help="output: a truth .npz that stores K and the plot size "
                    "(default fields.npz), or a .npy of the bare class arrays, shape (count, rows, cols)")
     g.set_defaults(func=_cmd_generate)
@@ -1121,9 +1137,7 @@ def make_parser() -> argparse.ArgumentParser:
                    "sample one from the model)")
     m.add_argument("--index", type=_nonneg_int, default=0, help="which field of --truth (default 0)")
     _add_flight_args(m, cost_help=_COST_MODEL_HELP)
-    m.add_argument("--launch", metavar="ROW,COL", default=None,
-                   help="launch plot, row 0 at the top as in the arrays (default: the bottom-left corner, or the "
-                   "nearest plot inside the field)")
+    m.add_argument("--launch", metavar="ROW,COL", default=None, help=_LAUNCH_HELP)
     m.add_argument("--noise", type=_error_rate, default=0.0,
                    help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
     m.add_argument("--out", default="fieldscout-out", help="output folder (default ./fieldscout-out)")
@@ -1161,6 +1175,8 @@ def make_parser() -> argparse.ArgumentParser:
                    help="an option for the camera plug-in (repeat)")
     f.add_argument("--noise", type=_error_rate, default=0.0, help="sim camera: error rate (default 0)")
     _add_flight_args(f, cost_help="paper or energy (default paper); the way home is always kept in reserve")
+    f.add_argument("--launch", metavar="ROW,COL", default=None,
+                   help=f"the plot the vehicle takes off from: {_LAUNCH_HELP}")
     f.add_argument("--no-arm", dest="arm", action="store_false",
                    help="the pilot arms the vehicle; fieldscout waits for the armed flag, then starts")
     f.add_argument("--takeoff-battery", type=_number_type(float, 0.0, maximum=100.0, what="a percentage"),

@@ -38,10 +38,14 @@ def emulator(field, launch, **kw):
 
 
 def test_fly_against_the_emulator_writes_the_map_and_the_journal(folder, field, launch):
-    emu, link = emulator(field, launch, personality="px4")
+    inside = np.flatnonzero(field.mask)
+    takeoff = int(inside[len(inside) // 2])  # the vehicle put down mid-field, not on the default corner
+    assert takeoff != launch
+    row, col = divmod(takeoff, field.grid.shape[1])
+    emu, link = emulator(field, takeoff, personality="px4")
     try:
         out = cli("fly", "--connect", link, "--field", "f.geojson", "--camera", "sim:truth.npy", "--out", "run",
-                  *FLY, cwd=folder)
+                  "--launch", f"{row},{col}", *FLY, cwd=folder)
     finally:
         emu.close()
     assert out.returncode == 0, out.stderr
@@ -50,6 +54,7 @@ def test_fly_against_the_emulator_writes_the_map_and_the_journal(folder, field, 
                  "map_prob.tif", "map.geojson", "mission.plan", "mission.waypoints"):
         assert (d / name).exists(), name
     s = json.loads((d / "summary.json").read_text())
+    assert s["launch"] == takeoff and s["launch_lat_lon"] == pytest.approx(home_of(field, takeoff)[:2])
     assert s["observations"] >= 4 and s["vehicle"]["autopilot"] == "px4"
     assert s["cost_model"] == "paper" and s["distance_m"] <= 100.0
     journal = read_journal(d / "journal.jsonl")
@@ -79,6 +84,8 @@ def test_fly_resumes_an_interrupted_flight(folder, field, launch):
     assert refused.returncode == 2 and "--resume" in refused.stderr
     changed = cli("fly", "--resume", "run", "--connect", link, "--altitude", "35", cwd=folder)
     assert changed.returncode == 2 and "--altitude 35.0: a resumed flight keeps" in changed.stderr, changed.stderr
+    moved = cli("fly", "--resume", "run", "--connect", link, "--launch", "0,0", cwd=folder)
+    assert moved.returncode == 2 and "--launch 0,0: the resumed mission took off from" in moved.stderr, moved.stderr
     emu, link = emulator(field, launch)  # the vehicle back on the ground, a new link
     try:
         resumed = cli("fly", "--resume", "run", "--connect", link, cwd=folder)

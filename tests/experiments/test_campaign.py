@@ -342,3 +342,11 @@ def test_learning_is_a_campaign_setting(tmp_path, tiny_fields):
         run_campaign(tiny_fields, ["lattice"], tmp_path / "a", workers=1, learn=True)
     with pytest.raises(fs.InputError, match="learn must be"):
         run_campaign(tiny_fields, ["lattice"], tmp_path / "c", workers=1, learn="yes")
+
+
+def test_a_scheduler_that_does_not_answer_is_named(monkeypatch):
+    import fieldscout.experiments.campaign as campaign
+
+    monkeypatch.setattr(campaign, "SCHEDULER_CONNECT_S", 0.5)
+    with pytest.raises(fs.InputError, match=r"no Dask scheduler answered at tcp://127\.0\.0\.1:1 within 0\.5 s"):
+        campaign._client(1, "tcp://127.0.0.1:1")

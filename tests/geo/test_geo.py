@@ -60,6 +60,8 @@ def test_given_bearing_turns_the_grid(tmp_path):
     [({"type": "Point", "coordinates": [1.45, 43.6]}, "no Polygon"),
      ({"type": "Polygon", "coordinates": [[[1.45, 43.6], [1.452, 43.602], [1.452, 43.6], [1.45, 43.601],
                                            [1.45, 43.6]]]}, "self-intersecting"),
+     ({"type": "Polygon", "coordinates": [[[1.45, 43.6], [1.452, 43.602], [1.452, 43.6], [1.45, 43.602],
+                                           [1.45, 43.6]]]}, "crosses itself"),
      ({"type": "Polygon", "coordinates": [[[1.45, 43.6], [1.451, 43.6], [1.452, 43.6], [1.45, 43.6]]]}, "area"),
      ({"type": "Polygon", "coordinates": [[[44.9, -93.2], [44.91, -93.2], [44.91, -93.21], [44.9, -93.2]]]},
       "off the globe"),

@@ -236,6 +236,8 @@ def test_launch_flag(tmp_path):
     assert out.returncode == 0, out.stderr
     s = json.loads((tmp_path / "top-right" / "summary.json").read_text())
     assert s["launch"] == 24
+    moved = cli("--resume", "top-right", "--launch", "0,0", cwd=tmp_path)  # would be silently dropped
+    assert moved.returncode == 2 and "the resumed mission took off from 0,24" in moved.stderr, moved.stderr
     for bad, says in ((["--launch", "17,0"], "off the 17 x 25 grid"), (["--launch", "x"], "two integers")):
         out = cli("--strategy", "lattice", *bad, "--out", "bad", cwd=tmp_path)
         assert out.returncode == 2 and says in out.stderr and "Traceback" not in out.stderr, out.stderr

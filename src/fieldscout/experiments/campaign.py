@@ -326,6 +326,10 @@ def _launch_rng(seed: int, set_no: int, field: int) -> np.random.Generator:
 
 
 # ----------------------------------------------------------------- running
+#: seconds to wait for a ``--scheduler`` to answer: a scheduler that is up answers at once
+SCHEDULER_CONNECT_S = 10.0
+
+
 def _client(workers: int, scheduler: str | None):
     from dask.distributed import Client, LocalCluster
 
@@ -333,7 +337,12 @@ def _client(workers: int, scheduler: str | None):
                  "distributed.core", "distributed.http.proxy"):
         logging.getLogger(name).setLevel(logging.ERROR)  # the campaign reports its own progress
     if scheduler:
-        return Client(scheduler), None
+        try:
+            return Client(scheduler, timeout=SCHEDULER_CONNECT_S), None
+        except OSError as exc:  # dask's own wait is 30 s, and then a long chain of retries
+            raise InputError(f"no Dask scheduler answered at {scheduler} within {SCHEDULER_CONNECT_S:g} s "
+                             f"({' '.join(str(exc).split())[:120]}); is it running, and is the address right?"
+                             ) from None
     # one core per worker; numba's threads are limited per task (_run_on_one_thread)
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)

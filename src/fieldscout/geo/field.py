@@ -259,6 +259,8 @@ def _read_checked(path: str | Path, layer: str | int | None, crs):
             raise InputError(f"{p}: coordinate ({lon}, {lat}) is off the globe; GeoJSON is [lon, lat]"
                              " (RFC 7946): are longitude and latitude swapped, or is it projected?")
     if geom.area <= 0:  # before validity: a flat ring also "self-intersects"
+        if shapely.make_valid(geom).area > 0:  # a symmetric bow-tie: its two lobes cancel out
+            raise InputError(f"{p}: invalid polygon ({explain_validity(geom)}); the boundary crosses itself")
         raise InputError(f"{p}: the boundary has zero area")
     if not geom.is_valid and len(polys) > 1 and all(poly.is_valid for poly in polys):
         # adjacent parcels sharing an edge (or overlapping) make an invalid MultiPolygon: one field
