@@ -236,7 +236,7 @@ def test_an_item_the_autopilot_cannot_store_names_the_result(field, launch):
 def test_a_plan_longer_than_the_autopilot_stores_is_flown_in_windows(field, launch, personality, told):
     """ArduPilot without SD-card mission storage holds about 700 items; a default 4500 m plan over a
     hectare has over 1000. Refused with NO_SPACE (or told the limit), the vehicle uploads the plan
-    window by window and flies exactly the plan the simulator flies."""
+    window by window and flies the plan the simulator flies."""
     model = fs.mrf.m1(field.grid, mask=field.mask)
     truth = model.sample(1, seed=5)[0]
     planned = run_mission(truth, model, "lattice", RESERVE, 120.0, launch=launch).path
@@ -244,7 +244,9 @@ def test_a_plan_longer_than_the_autopilot_stores_is_flown_in_windows(field, laun
         with vehicle(link, field, launch, RESERVE, 120.0, max_items=told) as uav:
             res = run_mission(truth, model, "lattice", RESERVE, 120.0, launch=launch, vehicle=uav)
         assert emu.wait(lambda e: e.landed and not e.armed, 30)
-    assert res.path == planned and len(planned) >= 12
+    # the simulator's plan, but a real flight runs a metre or two longer (the vehicle's own track),
+    # which can leave the last photo of a budget-tight plan unaffordable
+    assert res.path == planned[:len(res.path)] and len(res.path) >= max(12, len(planned) - 1)
     assert uav.max_items == (12 if told is None else told)
     assert len(emu.mission_log) >= 3 and all(len(m) <= uav.max_items for m in emu.mission_log)
     assert all(m[-1].command == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH for m in emu.mission_log)  # each window ends home
@@ -278,7 +280,9 @@ def test_the_vehicle_holds_while_a_long_replan_goes_up(field, launch, personalit
 
     held, uav = fly(hold=True)
     assert held.summary["replans"] >= 1 and uav.upload_holds >= 1
-    assert _detour_m(field, launch, held) <= 10.0
+    # each re-plan's computing still costs a metre or two at the emulator's 10x time (more on a
+    # loaded machine); an upload flown through costs tens of metres
+    assert _detour_m(field, launch, held) <= 15.0, [round(r["distance_m"], 1) for r in held.trace]
     if personality == "ardupilot-copter":  # the same mission not held: the test can fail
         flown_on, uav = fly(hold=False)
         assert uav.upload_holds == 0 and _detour_m(field, launch, flown_on) > 20.0

@@ -620,8 +620,12 @@ class MavlinkVehicle(VehicleAccounts):
                 d[0] = None
 
     # ============================================================ protocols
+    def _recent_texts(self, t0: float) -> list[str]:
+        """The autopilot's STATUSTEXTs since ``t0`` (monotonic), oldest first."""
+        return [t for when, t in self._texts if when >= t0 - 0.5]
+
     def _texts_since(self, t0: float) -> str:
-        recent = [t for when, t in self._texts if when >= t0 - 0.5]
+        recent = self._recent_texts(t0)
         return f" (autopilot: {'; '.join(repr(t) for t in recent[-3:])})" if recent else ""
 
     def _cmd_name(self, command: int) -> str:
@@ -812,7 +816,8 @@ class MavlinkVehicle(VehicleAccounts):
             except AutopilotRefusedError as exc:
                 if exc.result != self._mav.MAV_MISSION_NO_SPACE or len(_survey_seqs(items)) <= 1:
                     raise
-                said = re.search(r"Only (\d+) items", self._texts_since(time.monotonic() - 10))
+                said = next((m for text in reversed(self._recent_texts(time.monotonic() - 10))
+                             if (m := re.search(r"Only (\d+) items", text))), None)
                 cap = int(said.group(1)) if said and int(said.group(1)) < len(items) else len(items) // 2
                 log.warning("the autopilot stores at most %d mission items (MAV_MISSION_NO_SPACE for %d): "
                             "the plan goes up in windows", cap, len(items))
