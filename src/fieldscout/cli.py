@@ -247,6 +247,24 @@ def _load_geofield(args: argparse.Namespace):
                       crs=getattr(args, "crs", None), plot_length_m=length)
 
 
+def _grid_header(geofield: Any) -> dict[str, str]:
+    """What a journal keeps of a real field's plot grid: a fingerprint of where its plots lie."""
+    if geofield is None:
+        return {}
+    from ._io import array_fingerprint
+
+    centres = np.round(geofield.centres_lonlat() * 1e7).astype(np.int64)  # 1e-7 degrees: ~1 cm
+    return {"field_grid": array_fingerprint(np.concatenate([centres.ravel(), geofield.mask.astype(np.int64)]))}
+
+
+def _refuse_another_grid(out: Path, contents: Any, geofield: Any) -> None:
+    """A resumed flight must fly the plots it started on: the same boundary laid out the same way."""
+    saved = contents.header.get("field_grid")
+    if saved is not None and _grid_header(geofield).get("field_grid") != saved:
+        raise InputError(f"--resume {out}: the field's plots are not where the flight started (the boundary "
+                         "file or the grid's layout changed since); fly it as a new mission in another --out")
+
+
 def _load_truth(args: argparse.Namespace, path: str | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Field number ``--index`` of ``path`` (default ``--truth``): its classes (plots not surveyed
     as class 0) and its mask (``None`` when every plot was surveyed); the stored K becomes
@@ -560,6 +578,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         contents = _resume_flags(out, args)
         truth = load_fields(out / "truth.npy", args.classes)[0].astype(np.int64)
         geofield = _load_geofield(args)
+        _refuse_another_grid(out, contents, geofield)
         truth_mask = None if args.truth_mask is None else np.asarray(args.truth_mask, dtype=bool)
         model = build_model(args, truth.shape, geofield, truth_mask)
     else:
@@ -615,7 +634,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         progress = _Progress(total, mission.cost_model.budget_unit)  # type: ignore[union-attr]
         try:
             result = mission.fly(model, truth, sensor=sensor, journal=out / "journal.jsonl",
-                                 header={"cli": _mission_flags(args)}, resume=contents, progress=progress)
+                                 header={"cli": _mission_flags(args), **_grid_header(geofield)}, resume=contents,
+                                 progress=progress)
         finally:
             progress.close()
         result.summary.update(noise=args.noise, truth_source=args.truth_source)  # what the library cannot know
@@ -741,6 +761,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         camera = args.camera[4:].partition("#")[0]
     args.plot_size, args.plot_length = _plot_sizes(args)  # the journal records the sizes flown
     geofield = _load_geofield(args)
+    if contents is not None:
+        _refuse_another_grid(out, contents, geofield)
     _take_shape(args, geofield.grid.shape, f"the --field {Path(args.field).name}'s grid")
     args.truth_source = f"camera {args.camera}"
     if args.learn is None:  # a real field: its class frequencies and coupling are unknown
@@ -804,7 +826,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                         raise InputError(f"--camera {args.camera}: {type(sensor).__name__} has no observe(plot) "
                                          "and likelihood(observed) methods")
                 progress = _Progress(total, mission.cost_model.budget_unit)  # type: ignore[union-attr]
-                header = {"cli": _mission_flags(args), "fly": {k: getattr(args, k) for k in fly_keys}}
+                header = {"cli": _mission_flags(args), "fly": {k: getattr(args, k) for k in fly_keys},
+                          **_grid_header(geofield)}
                 try:
                     result = mission.fly(model, None, sensor=sensor, vehicle=vehicle, journal=out / "journal.jsonl",
                                          header=header, resume=contents, progress=progress)
@@ -1145,7 +1168,8 @@ def make_parser() -> argparse.ArgumentParser:
                    "field's grid; also writes "
                    "map.tif, map.geojson, mission.plan and mission.waypoints")
     m.add_argument("--bearing", type=_any_float, default=None,
-                   help="with --field: tillage direction, degrees from north (default: the longest edge)")
+                   help="with --field: tillage direction, degrees clockwise from true north (default: the longest "
+                   "edge)")
     m.add_argument("--resume", metavar="DIR", help="resume the interrupted mission journaled in DIR")
     m.add_argument("--force", action="store_true",
                    help="start over even if --out holds an unfinished mission or a finished one with other settings")
@@ -1166,7 +1190,7 @@ def make_parser() -> argparse.ArgumentParser:
     f.add_argument("--field", help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf); needed unless "
                    "--resume")
     f.add_argument("--bearing", type=_any_float, default=None,
-                   help="tillage direction, degrees from north (default: the longest edge)")
+                   help="tillage direction, degrees clockwise from true north (default: the longest edge)")
     f.add_argument("--camera", metavar="SPEC",
                    help="the classifier (needed unless --resume): package.module:Class, a name of the "
                    "fieldscout.cameras entry points, or "

@@ -51,8 +51,29 @@ def test_kml_and_shapefile_match_geojson(tmp_path):
 
 def test_given_bearing_turns_the_grid(tmp_path):
     p = write_json(tmp_path / "f.geojson", {"type": "Polygon", "coordinates": [RING]})
-    north = load_field(p, bearing_deg=0.0)
-    assert abs(north.axes[0][0]) < 1e-9 and north.axes[0][1] == pytest.approx(1.0)
+    north = load_field(p, bearing_deg=0.0)  # true north: in UTM zone 31 at 1.45° E, grid north is 1.1° off
+    (lon0, lat0), (lon1, lat1) = north.to_lonlat(np.array([north.origin, north.origin + 100.0 * north.axes[0]]))
+    assert lon1 == pytest.approx(lon0, abs=1e-7) and lat1 > lat0  # within a centimetre over 100 m
+    assert north.rows_bearing_deg == pytest.approx(0.0, abs=1e-6) or north.rows_bearing_deg == pytest.approx(180.0)
+    for bearing in (30.0, 123.4):
+        assert load_field(p, bearing_deg=bearing).rows_bearing_deg == pytest.approx(bearing, abs=1e-6)
+
+
+def test_a_tenth_of_a_degree_does_not_turn_the_grid(tmp_path):
+    """The launch corner (bottom-left plot) of a square field, drawn with a millimetre's rounding
+    either way or given rows a tenth of a degree either side of east-west, is the same corner."""
+    def square(dlat):  # ~80 m a side; dlat stretches the north-south sides a little
+        lat2 = 43.6 + 0.00072 + dlat
+        return {"type": "Polygon", "coordinates": [[[1.45, 43.6], [1.451, 43.6], [1.451, lat2], [1.45, lat2],
+                                                     [1.45, 43.6]]]}
+
+    corners = set()
+    for k, (dlat, bearing) in enumerate([(1e-6, None), (-1e-6, None), (0.0, 89.9), (0.0, 90.1), (0.0, 270.1)]):
+        f = load_field(write_json(tmp_path / f"f{k}.geojson", square(dlat)), bearing_deg=bearing)
+        lon, lat = f.centres_lonlat([(f.grid.shape[0] - 1) * f.grid.shape[1]])[0]
+        corners.add((lon < 1.4505, lat < 43.6004))
+        assert abs(f.rows_bearing_deg - 90.0) < 0.2
+    assert corners == {(True, True)}  # the south-west corner every time
 
 
 @pytest.mark.parametrize(
@@ -93,6 +114,12 @@ def test_cli_mission_on_a_field(tmp_path):
     assert min(p[1] for p in RING) <= lat <= max(p[1] for p in RING)
     assert min(p[0] for p in RING) <= lon <= max(p[0] for p in RING)
     assert 0 <= summary["rows_bearing_deg"] < 180
+    # the boundary moved (a new survey of the field) under a journal: its plots are elsewhere now
+    shifted = [[x + 2e-5, y] for x, y in RING]
+    write_json(tmp_path / "field.geojson", {"type": "Polygon", "coordinates": [shifted]})
+    moved = subprocess.run([sys.executable, "-m", "fieldscout.cli", "mission", "--resume", "o"], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=120)
+    assert moved.returncode == 2 and "not where the flight started" in moved.stderr, moved.stderr
     bad = subprocess.run([sys.executable, "-m", "fieldscout.cli", "mission", "--field", "nope.kml"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

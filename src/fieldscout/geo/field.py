@@ -7,6 +7,9 @@ bounding box in a frame turned to the field's longest edge (or to a given tillag
 columns run along that direction (the rows of the crop), rows across it. A plot's length runs
 along that direction (from one column to the next), its width across it (from one row to the
 next); see :mod:`fieldscout.grid`. Plots whose centre lies outside the polygon are masked out.
+Columns are numbered from the west for rows near east-west and from the south for rows near
+north-south (the cut between the two ways of a row lies on the diagonal, 135° / 315°); of a square
+field's equally long sides, the one nearest east-west gives the rows.
 """
 
 from __future__ import annotations
@@ -342,8 +345,12 @@ class GeoField:
 
     @property
     def rows_bearing_deg(self) -> float:
-        """Compass bearing of the rows (the grid's x axis), degrees in [0, 180)."""
-        return (90.0 - math.degrees(self.theta)) % 180.0
+        """Compass bearing of the rows (the grid's x axis) from true north at the field's centre,
+        degrees in [0, 180) (UTM's grid north is off true north by up to ~3° at a zone's edge)."""
+        c = self.boundary_utm.centroid
+        (lon0, lat0), (lon1, lat1) = self.to_lonlat(np.array([[c.x, c.y], [c.x, c.y] + 10.0 * self.axes[0]]))
+        azimuth = _geod().inv(lon0, lat0, lon1, lat1)[0]
+        return float(azimuth % 180.0)
 
     @property
     def axes(self) -> tuple[NDArray, NDArray]:
@@ -393,13 +400,36 @@ class GeoField:
         return Affine(eu[0] * su, ev[0] * sv, self.origin[0], eu[1] * su, ev[1] * sv, self.origin[1])
 
 
+#: edges within this share of the longest are taken as equally long (a square field's sides)
+EDGE_TIE_SHARE = 0.01
+
+
+def _grid_theta(theta: float) -> float:
+    """The rows' direction as the grid's x axis, in [-45°, 135°) from east: a row runs either way,
+    and the cut between the two ways lies on a diagonal, so that rows close to east-west always
+    number their columns from the west and rows close to north-south from the south (a cut at
+    east-west would turn the whole grid, and its launch corner, for a tenth of a degree)."""
+    return (theta + math.pi / 4) % math.pi - math.pi / 4
+
+
+def _utm_angle_of_bearing(bearing_deg: float, lon: float, lat: float, epsg: int) -> float:
+    """The angle from UTM's grid east (counterclockwise) of a compass bearing from true north at
+    (lon, lat): a short step along the bearing, projected."""
+    lon1, lat1, _ = _geod().fwd(lon, lat, bearing_deg, 10.0)
+    (x0, x1), (y0, y1) = _transformer(4326, epsg).transform([lon, lon1], [lat, lat1])
+    return math.atan2(y1 - y0, x1 - x0)
+
+
 def _longest_edge_theta(poly) -> float:
     ring = np.asarray(poly.exterior.coords if hasattr(poly, "exterior") else
                       max(poly.geoms, key=lambda g: g.area).exterior.coords)
     d = np.diff(ring, axis=0)
-    k = int(np.argmax(np.hypot(d[:, 0], d[:, 1])))
-    theta = math.atan2(d[k, 1], d[k, 0])
-    return theta % math.pi  # a direction, not an orientation
+    length = np.hypot(d[:, 0], d[:, 1])
+    thetas = (np.arctan2(d[:, 1], d[:, 0]) + math.pi / 4) % math.pi - math.pi / 4  # as _grid_theta
+    # of the sides equally long (a square), the one nearest east-west: not the one a surveyor's
+    # rounding happened to make a millimetre longer
+    ties = np.flatnonzero(length >= (1.0 - EDGE_TIE_SHARE) * length.max())
+    return float(thetas[ties[np.argmin(np.abs(thetas[ties]))]])
 
 
 def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | None = None, *,
@@ -418,7 +448,8 @@ def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | 
         A plot's length along the tillage direction (from one column to the next); default
         ``plot_size_m`` (square plots).
     bearing_deg : float, optional
-        Tillage direction, degrees clockwise from north; default: the longest edge.
+        Tillage direction, degrees clockwise from true north at the field's centre (a compass
+        bearing, not UTM's grid north); default: the longest edge.
     layer, crs
         As for :func:`read_boundary`.
 
@@ -449,8 +480,7 @@ def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | 
     if bearing_deg is None:
         theta = _longest_edge_theta(utm)
     else:
-        b = math.radians(float(bearing_deg))
-        theta = math.atan2(math.cos(b), math.sin(b)) % math.pi
+        theta = _grid_theta(_utm_angle_of_bearing(float(bearing_deg), c.x, c.y, epsg))
     eu = np.array([math.cos(theta), math.sin(theta)])
     ev = np.array([math.sin(theta), -math.cos(theta)])
     pts = np.asarray(utm.exterior.coords if hasattr(utm, "exterior") else
