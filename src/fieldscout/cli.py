@@ -687,7 +687,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     from ._io import FolderLock
     from .costs import get_cost_model
     from .geo import write_geojson, write_map_rasters, write_qgc_plan, write_wpl
-    from .mission import Mission, NoisySensor, Sensor, TruthSensor
+    from .mission import CheckedSensor, Mission, NoisySensor, Sensor, TruthSensor
     from .mission.mavlink_vehicle import MavlinkVehicle
     from .mission.outputs import write_mission_outputs
 
@@ -777,7 +777,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         mission = Mission(*_strategy_name_options(args), cm, args.budget, args.seed,
                           launch=_launch_plot(args.launch, model), sampling_limit=args.sampling_limit,
                           learn=bool(args.learn))
-    sensor = None
+    sensor: Sensor | None = None
     if kind == "sim":
         index = int(args.camera.partition("#")[2] or 0)
         fields = load_fields(camera, args.classes)
@@ -821,10 +821,19 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                      target_system=args.system_id, max_items=args.max_items)
             with vehicle:
                 if sensor is None:
-                    sensor = camera(field=geofield, vehicle=vehicle, n_classes=model.n_classes, options=camera_opts)
-                    if not isinstance(sensor, Sensor):
-                        raise InputError(f"--camera {args.camera}: {type(sensor).__name__} has no observe(plot) "
+                    try:
+                        plugin = camera(field=geofield, vehicle=vehicle, n_classes=model.n_classes,
+                                        options=camera_opts)
+                    except FieldscoutError:
+                        raise
+                    except Exception as exc:  # before take-off: nothing flown, nothing lost
+                        raise InputError(f"--camera {args.camera}: the plug-in does not start with fieldscout's "
+                                         "keywords field, vehicle, n_classes, options "
+                                         f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]})") from None
+                    if not isinstance(plugin, Sensor):
+                        raise InputError(f"--camera {args.camera}: {type(plugin).__name__} has no observe(plot) "
                                          "and likelihood(observed) methods")
+                    sensor = CheckedSensor(plugin, model.n_classes, f"the camera --camera {args.camera}")
                 progress = _Progress(total, mission.cost_model.budget_unit)  # type: ignore[union-attr]
                 header = {"cli": _mission_flags(args), "fly": {k: getattr(args, k) for k in fly_keys},
                           **_grid_header(geofield)}
@@ -1310,7 +1319,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except FieldscoutError as exc:
-        print(f"fieldscout: error: {exc}", file=sys.stderr)
+        hint = "" if isinstance(exc, InputError) or "--resume" in str(exc) else _resume_hint(args)
+        print(f"fieldscout: error: {exc}{hint}", file=sys.stderr)
         return 2
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
@@ -1320,14 +1330,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("fieldscout: error: out of memory (the input is too large for this machine)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        hint = ""
-        if args.command in ("mission", "fly"):
-            folder = args.resume or args.out
-            if (Path(folder) / "journal.jsonl").exists() and not (Path(folder) / "summary.json").exists():
-                hint = f": every photo so far is in {folder}/journal.jsonl; go on with `fieldscout {args.command} " \
-                       f"--resume {folder}`"
-        print(f"fieldscout: interrupted{hint}", file=sys.stderr)
+        print(f"fieldscout: interrupted{_resume_hint(args, ':')}", file=sys.stderr)
         return 130
+
+
+def _resume_hint(args: argparse.Namespace, lead: str = ";") -> str:
+    """How to go on with a mission or flight stopped part way, if its journal holds photos to go on from."""
+    if args.command not in ("mission", "fly"):
+        return ""
+    folder = args.resume or args.out
+    if not (Path(folder) / "journal.jsonl").exists() or (Path(folder) / "summary.json").exists():
+        return ""
+    return (f"{lead} every photo so far is in {folder}/journal.jsonl; go on with `fieldscout {args.command} "
+            f"--resume {folder}`")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "AutopilotRefusedError",
     "BudgetExceededError",
+    "CameraError",
     "ConvergenceError",
     "ConvergenceWarning",
     "FieldscoutError",
@@ -78,3 +79,7 @@ class AutopilotRefusedError(VehicleError):
 class PreflightError(VehicleError):
     """A check before take-off failed: no 3D GPS fix, battery too low or unknown, home too far from
     the launch plot, the vehicle not armed by the pilot, an airframe fieldscout cannot fly."""
+
+
+class CameraError(FieldscoutError, RuntimeError):
+    """The camera plug-in failed mid-mission: it raised, or told something that is not a class."""

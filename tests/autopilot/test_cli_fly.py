@@ -1,7 +1,9 @@
 """`fieldscout fly` against the emulator (in this process, on a free UDP port), its --resume, and the
 autopilot flags of `fieldscout mission`."""
 
+import functools
 import json
+import os
 import subprocess
 import sys
 
@@ -10,7 +12,8 @@ import pytest
 
 import fieldscout as fs
 from fieldscout.autopilot.emulator import Emulator, Faults, free_udp_port
-from fieldscout.mission import read_journal
+from fieldscout.errors import CameraError
+from fieldscout.mission import CheckedSensor, read_journal
 
 from .conftest import FAST, RING, home_of
 
@@ -147,3 +150,64 @@ def test_mission_writes_files_for_the_autopilot_asked_for(folder):
     assert bare.returncode == 0, bare.stderr
     warned = [x for x in bare.stderr.splitlines() if "--home-alt" in x]
     assert len(warned) == 1 and "Warning" not in bare.stderr and "warnings.warn" not in bare.stderr
+
+
+CAMERAS = '''
+class Boom:
+    """Works twice, then its cable comes loose."""
+    def __init__(self, field, vehicle, n_classes, options):
+        self.n = 0
+    def observe(self, plot):
+        self.n += 1
+        if self.n > 2:
+            raise RuntimeError("camera cable unplugged")
+        return 0
+    def likelihood(self, observed):
+        return None
+
+class Positional:
+    def __init__(self, fov):
+        pass
+'''
+
+
+def test_a_failing_camera_plug_in_stops_the_flight_cleanly(folder, field, launch):
+    (folder / "mycams.py").write_text(CAMERAS)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(folder), os.environ.get("PYTHONPATH", "")])}
+    emu, link = emulator(field, launch)
+    try:
+        run = functools.partial(subprocess.run, cwd=folder, capture_output=True, text=True, timeout=240, env=env)
+        early = run([sys.executable, "-m", "fieldscout.cli", "fly", "--connect", link, "--field", "f.geojson",
+                     "--camera", "mycams:Positional", "--out", "early", *FLY])
+        assert early.returncode == 2 and "does not start with fieldscout's keywords" in early.stderr, early.stderr
+        assert not emu.armed
+        boom = run([sys.executable, "-m", "fieldscout.cli", "fly", "--connect", link, "--field", "f.geojson",
+                    "--camera", "mycams:Boom", "--out", "boom", *FLY])
+    finally:
+        emu.close()
+    assert boom.returncode == 2 and "Traceback" not in boom.stderr, boom.stderr
+    last = boom.stderr.strip().splitlines()[-1]
+    assert "camera --camera mycams:Boom failed at plot" in last and "camera cable unplugged" in last, last
+    assert "fieldscout fly --resume boom" in last  # the two photos are kept
+    assert len(read_journal(folder / "boom" / "journal.jsonl").observations) == 2
+    assert emu.landed and not emu.armed  # sent home before the error was told
+
+
+def test_checked_sensor_names_what_a_camera_told():
+    class Odd:
+        def __init__(self, answer, row):
+            self.answer, self.row = answer, row
+
+        def observe(self, plot):
+            return self.answer
+
+        def likelihood(self, observed):
+            return self.row
+
+    assert CheckedSensor(Odd(np.int64(2), None), 4).observe(0) == 2
+    for answer in (4, -1, 1.0, "1", True, None):
+        with pytest.raises(CameraError, match=r"not a class 0\.\.3"):
+            CheckedSensor(Odd(answer, None), 4).observe(7)
+    for row in ([1, 0, 0], [0, 0, 0, 0], [1, -1, 0, 0], [np.nan, 1, 1, 1]):
+        with pytest.raises(CameraError, match="likelihood of class 1"):
+            CheckedSensor(Odd(1, row), 4).likelihood(1)

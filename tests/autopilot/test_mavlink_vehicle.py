@@ -301,9 +301,14 @@ def test_packet_loss_both_ways_is_survived(field, launch):
     assert_photos_true(emu, field, uav, res)
 
 
-def test_low_battery_sends_the_vehicle_home(field, launch):
-    with pytest.raises(BudgetExceededError, match="battery at"):
-        survey(field, launch, budget=400.0, emulator={"battery_pct": 65.0, "battery_drain_pct_per_min": 60.0})
+def test_low_battery_sends_the_vehicle_home_and_the_map_is_made_of_the_photos_taken(field, launch):
+    res, uav, emu = survey(field, launch, budget=400.0,
+                           emulator={"battery_pct": 65.0, "battery_drain_pct_per_min": 60.0})
+    assert res.summary["stop_reason"].startswith("the vehicle was sent home: battery at")
+    assert res.summary["observations"] >= 1 and res.summary["observations"] == len(uav.arrivals)
+    assert res.summary["distance_m"] < 400.0 - 50.0  # well short of the budget
+    assert commands(emu, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH)  # sent home, then landed (survey checks it)
+    assert_photos_true(emu, field, uav, res)
 
 
 # ------------------------------------------------------------------- lost link and resume

@@ -12,6 +12,7 @@ from .mission import Mission, MissionResult, default_launch, model_fingerprint, 
 from .observers import TRACE_COLUMNS, MissionObserver, ObservationEvent, PlanEvent, TraceRecorder
 from .replay import Replay
 from .vehicle import (
+    CheckedSensor,
     NoisySensor,
     PlanFollower,
     Sensor,
@@ -26,6 +27,7 @@ __all__ = [
     "COST_MODELS",
     "TRACE_COLUMNS",
     "BudgetExceededError",
+    "CheckedSensor",
     "CostModel",
     "Journal",
     "JournalContents",

@@ -17,18 +17,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..costs import CostModel, affordable
+from ..errors import BudgetExceededError
 from ..strategies import MissionView, Strategy
 from .knowledge import MapKnowledge, describe_prior
 from .observers import ObservationEvent, Observers, PlanEvent, PriorEvent
 from .vehicle import PlanFollower, Sensor, Vehicle
 
-__all__ = ["STOP_BUDGET", "STOP_LIMIT", "STOP_NOTHING_LEFT", "MissionState", "camera_matrix", "fly"]
+__all__ = ["STOP_BUDGET", "STOP_LIMIT", "STOP_NOTHING_LEFT", "STOP_SENT_HOME", "MissionState", "camera_matrix",
+           "fly"]
 
 log = logging.getLogger(__name__)
 
 STOP_LIMIT = "sampling limit reached"
 STOP_BUDGET = "the budget allows no further observation"
 STOP_NOTHING_LEFT = "the strategy has nothing left worth observing"
+#: the vehicle's own check before a leg (its battery, or a real track longer than planned) sent it home
+STOP_SENT_HOME = "the vehicle was sent home"
 
 
 class DecisionClock:
@@ -126,7 +130,8 @@ def fly(strategy: Strategy, state: MissionState, observers: Observers, clock: De
     strategy.start(state.view())
     plans = 0
     knowledge = state.knowledge
-    while not state.at_limit:
+    sent_home = None
+    while not state.at_limit and sent_home is None:
         with clock:                                        # Algorithm 1: plan from what is known
             plan = strategy.next_plots(state.view())
         if not plan:
@@ -141,7 +146,11 @@ def fly(strategy: Strategy, state: MissionState, observers: Observers, clock: De
             if not state.can_observe(plot):
                 continue                                   # seen meanwhile, or no longer affordable
             expected = state.knowledge.expected_class(plot)
-            seen = state.photograph(plot)
+            try:
+                seen = state.photograph(plot)
+            except BudgetExceededError as exc:             # it is on its way home: map what was seen
+                sent_home = str(exc)
+                break
             with clock:
                 state.learn(plot, seen)
                 relearnt = knowledge.relearn()             # the field's own frequencies and coupling
@@ -159,7 +168,9 @@ def fly(strategy: Strategy, state: MissionState, observers: Observers, clock: De
     final = knowledge.relearn(force=True) if knowledge.learner is not None and knowledge.learner_behind() else None
     if final is not None:                                  # the map from every photo's evidence
         observers.on_prior(PriorEvent(len(state.path), final, final=True))
-    if state.at_limit:
+    if sent_home is not None:
+        reason = f"{STOP_SENT_HOME}: {sent_home}"
+    elif state.at_limit:
         reason = STOP_LIMIT
     elif not state.any_affordable():
         reason = STOP_BUDGET

@@ -17,11 +17,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..costs import CostModel, affordable
-from ..errors import BudgetExceededError, InputError
+from ..errors import BudgetExceededError, CameraError, FieldscoutError, InputError
 from ..grid import FieldGrid
 from ..validation import check_number
 
-__all__ = ["NoisySensor", "PlanFollower", "Sensor", "SimulatedUAV", "TruthSensor", "Vehicle",
+__all__ = ["CheckedSensor", "NoisySensor", "PlanFollower", "Sensor", "SimulatedUAV", "TruthSensor", "Vehicle",
            "VehicleAccounts", "symmetric_confusion"]
 
 
@@ -97,6 +97,48 @@ class Sensor(Protocol):
     def likelihood(self, observed: int) -> NDArray[np.float64] | None:
         """``P(observed | true class k)`` for each k, or ``None`` for an exact sensor."""
         ...
+
+
+class CheckedSensor:
+    """A camera plug-in held to the :class:`Sensor` contract: whatever it raises, and any answer
+    that is not a class 0..K-1 (or a likelihood of K non-negative numbers), becomes one
+    :class:`~fieldscout.errors.CameraError` naming the camera and the plot, so that a mission
+    stops cleanly (the vehicle sent home, the journal kept) instead of with a stranger's traceback."""
+
+    def __init__(self, inner: Sensor, n_classes: int, name: str = "camera"):
+        self.inner = inner
+        self.n_classes = int(n_classes)
+        self.name = name
+
+    def _fail(self, what: str, exc: BaseException | None = None) -> CameraError:
+        why = "" if exc is None else f": {type(exc).__name__}: {' '.join(str(exc).split())[:160]}"
+        return CameraError(f"{self.name} failed {what}{why}")
+
+    def observe(self, plot: int) -> int:
+        try:
+            seen = self.inner.observe(plot)
+        except FieldscoutError:
+            raise
+        except Exception as exc:
+            raise self._fail(f"at plot {plot}", exc) from exc
+        if isinstance(seen, bool) or not isinstance(seen, int | np.integer) or not 0 <= seen < self.n_classes:
+            raise self._fail(f"at plot {plot}: it told {seen!r}, not a class 0..{self.n_classes - 1}")
+        return int(seen)
+
+    def likelihood(self, observed: int) -> NDArray[np.float64] | None:
+        try:
+            row = self.inner.likelihood(observed)
+        except FieldscoutError:
+            raise
+        except Exception as exc:
+            raise self._fail(f"to give the likelihood of class {observed}", exc) from exc
+        if row is None:
+            return None
+        lik = np.asarray(row, dtype=np.float64)
+        if lik.shape != (self.n_classes,) or not np.isfinite(lik).all() or (lik < 0).any() or lik.sum() <= 0:
+            raise self._fail(f"to give the likelihood of class {observed}: {self.n_classes} non-negative numbers, "
+                             f"not all 0, expected, got {np.asarray(row).tolist()!r}"[:300])
+        return lik
 
 
 class VehicleAccounts:
