@@ -176,6 +176,7 @@ def test_where_filters_fields_and_dates(tmp_path):
     p = write(tmp_path, "\n".join(rows))
     t = import_table(p, classes=2, thresholds=[15], where={"field": "F1", "year": "1990.0"})
     assert t.values[0].tolist() == [[2, 3], [3, 4]] and t.provenance["where"] == ["field=F1", "year=1990.0"]
+    assert (t.provenance["records"], t.provenance["kept"]) == (12, 4)  # read, then kept
     both = import_table(p, classes=2, thresholds=[15], where={"field": ["F2"], "year": ["1990", "1991"]})
     assert both.values[0].tolist() == [[12, 13], [13, 14]]
     with pytest.raises(InputError, match=r"no row has field = F9 .*values of field: F1, F2"):

@@ -118,6 +118,24 @@ class FolderLock:
         self._fd = fd
         return self
 
+    @staticmethod
+    def refuse_if_held(folder: str | Path, what: str = "output folder") -> None:
+        """Raise the lock's own error now if another command holds ``folder``'s lock: before a
+        check that would misread the other command's half-written files."""
+        import fcntl
+
+        path = Path(folder) / ".fieldscout.lock"
+        try:
+            fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        except OSError:
+            return  # no lock file: nobody holds it (or it cannot be checked; the lock itself will say)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise InputError(f"{Path(folder)}: another fieldscout command is writing this {what}") from None
+        finally:
+            os.close(fd)
+
     def __exit__(self, *exc: object) -> None:
         if self._fd is not None:
             os.close(self._fd)  # closing the descriptor releases the lock

@@ -72,6 +72,13 @@ _error_rate = _number_type(float, 0.0, maximum=0.999999, what="an error rate in 
 _any_float = _number_type(float, what="a finite number")
 
 
+def _out_path(text: str) -> str:
+    """argparse type of ``--out``: a name, not an empty string (that would be the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a file or folder name, got an empty one")
+    return text
+
+
 def _add_model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default="m1",
                    help="prior MRF: the paper's isotropic m1 or anisotropic m2 (campaigns: a comma list; default m1)")
@@ -449,6 +456,20 @@ def _photo_limit(mission: Any, model: Any) -> int:
     return total
 
 
+def _warn_no_photo_affordable(mission: Any, model: Any) -> None:
+    """A budget that buys no photo at all is most likely a budget in the other cost model's unit."""
+    from .costs import budget_needed
+
+    cm, launch = mission.cost_model, mission.launch_plot(model)
+    inside = np.flatnonzero(model.mask)
+    cheapest = float(budget_needed(cm, model.grid, launch, inside, launch, 1).min())
+    if cheapest > mission.budget:
+        unit = cm.budget_unit
+        print(f"fieldscout: warning: a budget of {mission.budget:g} {unit} buys no photo (the cheapest, with the way "
+              f"home, needs {cheapest:.0f} {unit}; the {cm.name} cost model's default is {cm.default_budget:g} "
+              f"{unit})", file=sys.stderr)
+
+
 def _refuse_unused_flags(args: argparse.Namespace, *, field_flags: bool) -> None:
     """A flag the mission would not use is an error, not a silent no-op."""
     from .strategies import parse_strategy_spec
@@ -461,9 +482,12 @@ def _refuse_unused_flags(args: argparse.Namespace, *, field_flags: bool) -> None
             raise InputError(f"{', '.join(given)} set the replanning strategy, which {name} does not use "
                              f"(its own settings go in --strategy \"{name}(key=value)\")")
     if field_flags and not getattr(args, "field", None):
+        typed = getattr(args, "given", {})
         given = [flag for flag, value in (("--autopilot", args.autopilot), ("--home-alt", args.home_alt),
                                           ("--bearing", args.bearing), ("--layer", args.layer), ("--crs", args.crs))
                  if value is not None]
+        given += [typed[key] for key in ("altitude", "hold", "camera_action", "return_mode", "fence", "fence_margin")
+                  if key in typed]
         if given:
             raise InputError(f"{', '.join(given)}: for a real field (its grid and mission files); give its "
                              "boundary with --field")
@@ -489,6 +513,10 @@ def _resume_flags(out: Path, args: argparse.Namespace):
         raise InputError(f"{out / 'journal.jsonl'}: the header does not hold the command line's settings")
     # a flag given with --resume that the journal contradicts would be silently dropped: refuse it
     given = getattr(args, "given", {})
+    unused = [given[key] for key in ("truth", "index", "out") if key in given]
+    if unused:
+        raise InputError(f"{', '.join(unused)} with --resume: a resumed mission flies the field it started on and "
+                         f"writes into {out}; leave {'it' if len(unused) == 1 else 'them'} out")
     changed = [f"{given[key]} {getattr(args, key)}" for key in _MISSION_FLAGS
                if key in given and json.dumps(getattr(args, key)) != json.dumps(flags.get(key))]
     if changed:
@@ -527,8 +555,10 @@ def _refuse_links(out: Path, names: Sequence[str]) -> None:
 def _refuse_unfinished(out: Path, force: bool) -> None:
     """An unfinished mission in ``out`` is resumed, not replaced, unless ``--force``; one that
     stopped before its first photo (a refused pre-flight check) has nothing to lose."""
+    from ._io import FolderLock
     from .mission import read_journal
 
+    FolderLock.refuse_if_held(out, "mission folder")
     journal = out / "journal.jsonl"
     if force or not journal.exists() or (out / "summary.json").exists():
         return
@@ -539,6 +569,18 @@ def _refuse_unfinished(out: Path, force: bool) -> None:
     if photos:
         raise InputError(f"{out} holds an unfinished mission ({photos} photos): resume it with --resume {out}, "
                          "or pass --force to start over")
+
+
+def _refuse_foreign_files(out: Path, names: Sequence[str]) -> None:
+    """Files with a mission's output names in a folder with no fieldscout journal are someone
+    else's: a mission does not overwrite them without ``--force``."""
+    if (out / "journal.jsonl").exists():
+        return
+    found = [name for name in names if (out / name).exists()]
+    if found:
+        more = f" and {len(found) - 3} more" if len(found) > 3 else ""
+        raise InputError(f"{out} holds {', '.join(found[:3])}{more} but no fieldscout journal: not a mission's files "
+                         "to replace; choose another --out, or pass --force to replace them")
 
 
 def _refuse_replacing_another_mission(out: Path, flags: dict[str, Any]) -> None:
@@ -576,6 +618,9 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         if not (out / "journal.jsonl").exists():
             raise InputError(f"--resume {out}: no journal.jsonl there to resume from")
         contents = _resume_flags(out, args)
+        if isinstance(contents.header.get("fly"), dict):
+            raise InputError(f"--resume {out}: the journal of a real flight; resume it with `fieldscout fly --resume "
+                             f"{out} --connect LINK`")
         truth = load_fields(out / "truth.npy", args.classes)[0].astype(np.int64)
         geofield = _load_geofield(args)
         _refuse_another_grid(out, contents, geofield)
@@ -621,11 +666,13 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     if args.noise:
         sensor = NoisySensor.symmetric(truth, model.n_classes, args.noise, seed=args.seed)
     total = _photo_limit(mission, model)
+    _warn_no_photo_affordable(mission, model)
     if model.grid.n_plots > 100_000:
         print(f"fieldscout: {model.grid.n_plots:,} plots; the first plan of a field this large takes a while",
               file=sys.stderr)
     if contents is None and not args.force:
         _refuse_replacing_another_mission(out, _mission_flags(args))
+        _refuse_foreign_files(out, MISSION_OUTPUTS)
     _refuse_links(out, MISSION_OUTPUTS)
     with FolderLock(out, "mission folder"):
         if contents is None:
@@ -753,6 +800,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         _refuse_unfinished(out, args.force)
         if (out / "summary.json").exists() and not args.force:  # a real flight is not flown the same twice
             raise InputError(f"{out} holds a finished flight: choose another --out, or pass --force to replace it")
+        if not args.force:
+            _refuse_foreign_files(out, MISSION_OUTPUTS)
         args.field = str(Path(args.field).resolve())
     kind, camera, camera_opts = load_camera(args.camera, args.camera_option)
     if kind == "sim":
@@ -890,7 +939,8 @@ def _add_autopilot_args(p: argparse.ArgumentParser, live: bool = False) -> None:
     g.add_argument("--home-alt", type=_any_float, default=None, metavar="M",
                    help="ground altitude of the launch point above mean sea level, m (fly: the vehicle's "
                    "HOME_POSITION; this only places the built-in emulator)" if live
-                   else "ground altitude of the launch point above mean sea level, m")
+                   else "ground altitude of the launch point above mean sea level, m (default: 0, with a "
+                   "warning)")
     g.add_argument("--altitude", type=_positive_float, default=20.0, metavar="M",
                    help="survey altitude above home, m (default 20)")
     g.add_argument("--hold", type=_nonneg_float, default=4.0, metavar="S", help="hold over each plot, s (default 4)")
@@ -899,7 +949,8 @@ def _add_autopilot_args(p: argparse.ArgumentParser, live: bool = False) -> None:
     g.add_argument("--return", dest="return_mode", choices=list(RETURN_MODES), default="rtl",
                    help="end of the mission: rtl or land over home (default rtl)")
     g.add_argument("--fence", choices=["hull", "boundary", "none"], default="hull",
-                   help="geofence: hull of the field and home widened by --fence-margin, the boundary, or none")
+                   help="geofence: hull of the field and home widened by --fence-margin, the boundary, or none "
+                   "(default hull)")
     g.add_argument("--fence-margin", type=_nonneg_float, default=10.0, metavar="M", help="fence margin, m (default 10)")
     g.add_argument("--layer", default=None, metavar="NAME", help="the boundary file's layer (default: the first "
                    "with a polygon)")
@@ -1117,7 +1168,7 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
     if prov.get("row_names_dropped"):
         done.append("R row names dropped")
     if prov.get("where"):
-        done.append(f"kept {prov['records']} rows with {' and '.join(prov['where'])}")
+        done.append(f"kept {prov['kept']} rows with {' and '.join(prov['where'])}")
     if prov.get("not_surveyed"):
         done.append(f"{prov['not_surveyed']} NA values")
     if prov.get("xy"):
@@ -1142,8 +1193,9 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     g.add_argument("--sweeps", type=_positive_int, default=None,
                    help="Gibbs sweeps from a uniformly random start (default 200)")
-    g.add_argument("--out", default="fields.npz", help="output: a truth .npz that stores K and the plot size "
-                   "(default fields.npz), or a .npy of the bare class arrays, shape (count, rows, cols)")
+    g.add_argument("--out", type=_out_path, default="fields.npz",
+                   help="output: a truth .npz that stores K and the plot size (default fields.npz), or a .npy of "
+                   "the bare class arrays, shape (count, rows, cols)")
     g.set_defaults(func=_cmd_generate)
 
     s = sub.add_parser("show", help="draw one field of a truth file (.npz, or a .npy of fields) as a PNG")
@@ -1156,7 +1208,7 @@ def make_parser() -> argparse.ArgumentParser:
                         "stored with the file, else 3)")
     s.add_argument("--plot-length", type=_positive_float, default=None,
                    help="plot length along the rows, metres (default: the stored length, else --plot-size)")
-    s.add_argument("--out", default="field.png", help="output PNG (default field.png)")
+    s.add_argument("--out", type=_out_path, default="field.png", help="output PNG (default field.png)")
     s.set_defaults(func=_cmd_show)
 
     from .costs import COST_MODELS
@@ -1172,7 +1224,7 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--launch", metavar="ROW,COL", default=None, help=_LAUNCH_HELP)
     m.add_argument("--noise", type=_error_rate, default=0.0,
                    help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
-    m.add_argument("--out", default="fieldscout-out", help="output folder (default ./fieldscout-out)")
+    m.add_argument("--out", type=_out_path, default="fieldscout-out", help="output folder (default ./fieldscout-out)")
     m.add_argument("--field", help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf): fly a real "
                    "field's grid; also writes "
                    "map.tif, map.geojson, mission.plan and mission.waypoints")
@@ -1220,7 +1272,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="silence after which the link counts as lost, s (default 5)")
     f.add_argument("--system-id", type=_positive_int, default=None,
                    help="the autopilot's MAVLink system id (default: the first autopilot heard)")
-    f.add_argument("--out", default="fieldscout-fly", help="output folder (default ./fieldscout-fly)")
+    f.add_argument("--out", type=_out_path, default="fieldscout-fly", help="output folder (default ./fieldscout-fly)")
     f.add_argument("--resume", metavar="DIR", help="resume the interrupted flight journaled in DIR")
     f.add_argument("--force", action="store_true", help="start over even if --out holds an unfinished mission")
     _add_autopilot_args(f, live=True)
@@ -1259,7 +1311,8 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--workers", type=_positive_int, default=None,
                    help="Dask worker processes (default: one per core; 1 = in this process)")
     c.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
-    c.add_argument("--out", default="fieldscout-campaign", help="output folder (default ./fieldscout-campaign)")
+    c.add_argument("--out", type=_out_path, default="fieldscout-campaign",
+                   help="output folder (default ./fieldscout-campaign)")
     c.set_defaults(func=_cmd_campaign)
 
     from .fields import BUILTINS, COMBINE, RULES
@@ -1295,7 +1348,7 @@ def make_parser() -> argparse.ArgumentParser:
     t.add_argument("--plot-width", type=float, default=None, help="plot extent across the rows, metres (stored)")
     t.add_argument("--plot-length", type=float, default=None, help="plot extent along the rows, metres (stored)")
     t.add_argument("--source", default=None, help="where the data come from, stored with the field (default: path)")
-    t.add_argument("--out", default="field.npz", help="output .npz (default field.npz)")
+    t.add_argument("--out", type=_out_path, default="field.npz", help="output .npz (default field.npz)")
     t.set_defaults(func=_cmd_import_table)
     return parser
 

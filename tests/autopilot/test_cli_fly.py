@@ -107,6 +107,8 @@ def test_fly_resumes_an_interrupted_flight(folder, field, launch):
         assert out.returncode == 2 and "finished" in out.stderr and len(out.stderr.strip().splitlines()) == 1, \
             out.stderr
     assert (d / "summary.json").read_bytes() == before
+    wrong = cli("mission", "--resume", "run", cwd=folder)  # a flight is not a simulation to replay
+    assert wrong.returncode == 2 and "fieldscout fly --resume run" in wrong.stderr, wrong.stderr
 
 
 def test_bad_fly_flags_are_one_line_exit_2(folder):

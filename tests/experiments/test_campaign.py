@@ -350,3 +350,5 @@ def test_a_scheduler_that_does_not_answer_is_named(monkeypatch):
     monkeypatch.setattr(campaign, "SCHEDULER_CONNECT_S", 0.5)
     with pytest.raises(fs.InputError, match=r"no Dask scheduler answered at tcp://127\.0\.0\.1:1 within 0\.5 s"):
         campaign._client(1, "tcp://127.0.0.1:1")
+    with pytest.raises(fs.InputError, match="not a Dask scheduler address"):
+        campaign._client(1, "garbage")

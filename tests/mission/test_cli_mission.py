@@ -105,6 +105,8 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
     bad = tmp_path / "badjournal"
     bad.mkdir()
     (bad / "journal.jsonl").write_text("this is not json\n")
+    (tmp_path / "theirs").mkdir()
+    (tmp_path / "theirs" / "map.png").write_text("mine")
     cases = [
         ("--strategy", "zigzag"),
         ("--truth", "wrong.npy"),
@@ -118,6 +120,10 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
         ("--planner", "siw"),
         ("--autopilot", "px4"),  # mission files need a real field
         ("--home-alt", "150"),
+        ("--altitude", "30"),  # mission-file settings: without --field there are no mission files
+        ("--fence", "none"),
+        ("--out", ""),  # the current folder
+        ("--out", "theirs"),  # files a mission would overwrite, with no journal: someone else's
         ("--strategy", "survey(replan_evry=2)"),
         ("--strategy", "survey(replan_every=0)"),
         ("--strategy", "survey(replan_every=2"),
@@ -128,6 +134,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
         assert out.returncode == 2, (args, out.stdout, out.stderr)
         lines = [x for x in out.stderr.strip().splitlines() if x.strip()]
         assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in out.stderr, (args, out.stderr)
+    assert (tmp_path / "theirs" / "map.png").read_text() == "mine"
 
 
 def test_a_mission_stopped_before_its_first_photo_is_started_over(tmp_path):
@@ -198,8 +205,12 @@ def test_one_mission_folder_at_a_time(tmp_path):
 
     with FolderLock(tmp_path / "busy"):
         out = cli("--out", "busy", cwd=tmp_path)
-    assert out.returncode == 2 and "another fieldscout command" in out.stderr
-    assert not (tmp_path / "busy" / "journal.jsonl").exists()
+        assert out.returncode == 2 and "another fieldscout command" in out.stderr
+        assert not (tmp_path / "busy" / "journal.jsonl").exists()
+        (tmp_path / "busy" / "journal.jsonl").write_text("{half a header")  # the other command's journal
+        out = cli("--out", "busy", cwd=tmp_path)  # not "an unfinished mission: resume it"
+        assert out.returncode == 2 and "another fieldscout command" in out.stderr, out.stderr
+    assert (tmp_path / "busy" / "journal.jsonl").read_text() == "{half a header"
 
 
 def test_outputs_never_follow_a_planted_symlink(tmp_path):
@@ -238,6 +249,8 @@ def test_launch_flag(tmp_path):
     assert s["launch"] == 24
     moved = cli("--resume", "top-right", "--launch", "0,0", cwd=tmp_path)  # would be silently dropped
     assert moved.returncode == 2 and "the resumed mission took off from 0,24" in moved.stderr, moved.stderr
+    elsewhere = cli("--resume", "top-right", "--out", "copy", cwd=tmp_path)
+    assert elsewhere.returncode == 2 and "--out with --resume" in elsewhere.stderr, elsewhere.stderr
     for bad, says in ((["--launch", "17,0"], "off the 17 x 25 grid"), (["--launch", "x"], "two integers")):
         out = cli("--strategy", "lattice", *bad, "--out", "bad", cwd=tmp_path)
         assert out.returncode == 2 and says in out.stderr and "Traceback" not in out.stderr, out.stderr
@@ -265,3 +278,11 @@ def test_a_strategy_flies_with_the_settings_given_on_the_command_line(tmp_path):
     assert out.returncode == 0, out.stderr
     options = json.loads((tmp_path / "paper" / "summary.json").read_text())["strategy_options"]
     assert options["n_goals"] == 3 and options["threshold_per_goal"] == 0.5
+
+
+def test_a_budget_that_buys_no_photo_is_warned_about(tmp_path):
+    """100 J is a metre budget given to the energy model: a photo alone costs several hundred joules."""
+    out = cli("--rows", "4", "--cols", "5", "--cost-model", "energy", "--budget", "100", "--out", "e", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "warning: a budget of 100 J buys no photo" in out.stderr and "default is 60000 J" in out.stderr
+    assert json.loads((tmp_path / "e" / "summary.json").read_text())["observations"] == 0

@@ -339,6 +339,9 @@ def _client(workers: int, scheduler: str | None):
     if scheduler:
         try:
             return Client(scheduler, timeout=SCHEDULER_CONNECT_S), None
+        except ValueError as exc:  # dask's parse of the address
+            raise InputError(f"--scheduler {scheduler!r}: not a Dask scheduler address such as tcp://HOST:8786 "
+                             f"({' '.join(str(exc).split())[:120]})") from None
         except OSError as exc:  # dask's own wait is 30 s, and then a long chain of retries
             raise InputError(f"no Dask scheduler answered at {scheduler} within {SCHEDULER_CONNECT_S:g} s "
                              f"({' '.join(str(exc).split())[:120]}); is it running, and is the address right?"

@@ -203,15 +203,17 @@ def import_table(
     plot_width_m = _size(plot_width_m, "plot width")
     plot_length_m = _size(plot_length_m, "plot length")
     t = read_table(p, delimiter)
+    read = len(t.rows)
     t, said = _filter(t, {k: ([v] if isinstance(v, str) else v) for k, v in (where or {}).items()})
     na = set(NA_TOKENS) | {str(x).strip() for x in na_values}
     vmap = {str(k).strip(): float(x) for k, x in (value_map or {}).items()}
     values = _numbers(t, value, t.column(value, "value column"), na, "value", vmap)
-    prov: dict[str, Any] = {"table": str(p), "delimiter": t.delimiter, "value": value, "records": len(t.rows)}
+    prov: dict[str, Any] = {"table": str(p), "delimiter": t.delimiter, "value": value, "records": read}
     if t.row_names:
         prov["row_names_dropped"] = True
     if said:
         prov["where"] = said
+        prov["kept"] = len(t.rows)
     if vmap:
         prov["map"] = vmap
     if xy is not None:
