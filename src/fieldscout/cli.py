@@ -897,7 +897,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         assert vehicle.autopilot is not None
         result.summary["vehicle"] = {"autopilot": vehicle.autopilot.value, "home": vehicle.home,
                                      "uploads": vehicle.uploads, "resends": vehicle.resends,
-                                     "upload_holds": vehicle.upload_holds, "max_items": vehicle.max_items,
+                                     "upload_holds": vehicle.upload_holds, "replan_holds": vehicle.replan_holds,
+                                     "max_items": vehicle.max_items,
                                      "rejected_fixes": vehicle.rejected_fixes,
                                      "photos_confirmed_by_current": sum(a.confirmed_by == "current"
                                                                         for a in vehicle.arrivals)}

@@ -280,12 +280,46 @@ def test_the_vehicle_holds_while_a_long_replan_goes_up(field, launch, personalit
 
     held, uav = fly(hold=True)
     assert held.summary["replans"] >= 1 and uav.upload_holds >= 1
-    # each re-plan's computing still costs a metre or two at the emulator's 10x time (more on a
-    # loaded machine); an upload flown through costs tens of metres
+    # a hold's stop and start cost a metre or two at the emulator's 10x time (more on a loaded
+    # machine); an upload flown through costs tens of metres
     assert _detour_m(field, launch, held) <= 15.0, [round(r["distance_m"], 1) for r in held.trace]
     if personality == "ardupilot-copter":  # the same mission not held: the test can fail
         flown_on, uav = fly(hold=False)
         assert uav.upload_holds == 0 and _detour_m(field, launch, flown_on) > 20.0
+
+
+def test_the_vehicle_holds_while_a_slow_replan_is_computed(field, launch, monkeypatch):
+    """On a slow companion computer a re-plan takes seconds, and the vehicle flies on along the
+    old plan meanwhile (and back). From the second re-plan on (the first one's time is the
+    forecast) it holds where it is instead."""
+    import fieldscout.mission.mavlink_vehicle as mv
+    from fieldscout.strategies.survey import Survey
+
+    model = fs.mrf.m1(field.grid, mask=field.mask)
+    truth = model.sample(1, seed=3)[0]
+    plan = Survey.next_plots
+
+    def slow_next_plots(self, view):
+        if self.replans:
+            time.sleep(0.3)  # 3 s of the emulator's time: 15 m of flight at its 5 m/s
+        return plan(self, view)
+
+    monkeypatch.setattr(Survey, "next_plots", slow_next_plots)
+
+    def fly():
+        with emulated(field, launch, rate_hz=50.0) as (emu, link):
+            with vehicle(link, field, launch, RESERVE, 150.0) as uav:
+                res = run_mission(truth, model, "survey", RESERVE, 100.0, launch=launch, vehicle=uav)
+            assert emu.wait(lambda e: e.landed and not e.armed, 30)
+        assert_photos_true(emu, field, uav, res)
+        return res, uav, _detour_m(field, launch, res)
+
+    res, uav, held = fly()
+    assert res.summary["replans"] >= 3 and uav.replan_holds >= res.summary["replans"] - 2
+    monkeypatch.setattr(mv, "REPLAN_HOLD_S", float("inf"))  # the same mission flown on: the test can fail
+    res, uav, flown_on = fly()
+    assert uav.replan_holds == 0
+    assert held < 0.5 * flown_on, (held, flown_on)
 
 
 def test_a_plan_of_one_plot_the_autopilot_cannot_store_is_refused(field, launch):

@@ -220,6 +220,8 @@ def test_outputs_never_follow_a_planted_symlink(tmp_path):
     d.mkdir()
     (d / "trace.csv").symlink_to(target)
     out = cli("--out", "linked", cwd=tmp_path)
+    assert out.returncode == 2 and "no fieldscout journal" in out.stderr
+    out = cli("--out", "linked", "--force", cwd=tmp_path)  # not even when told to replace the folder's files
     assert out.returncode == 2 and "symbolic link" in out.stderr
     assert target.read_text() == "keep me"
 

@@ -99,6 +99,12 @@ class MissionState:
         if isinstance(self.vehicle, PlanFollower):  # a real autopilot flies the plan whole
             self.vehicle.follow_plan([p for p in plan if not self.knowledge.is_observed(p)])
 
+    def expect_replan(self) -> None:
+        """Tell a vehicle that can hold (a real autopilot) that a re-plan is being computed."""
+        hook = getattr(self.vehicle, "expect_replan", None)
+        if hook is not None:
+            hook()
+
     def photograph(self, plot: int) -> int:
         """Fly to ``plot``, hold for the photo and return the class the camera sees."""
         self.vehicle.fly_to(plot)
@@ -161,6 +167,7 @@ def fly(strategy: Strategy, state: MissionState, observers: Observers, clock: De
             flown = True
             if replan:
                 log.info("replan after %d photos (%s)", len(state.path), strategy.name)
+                state.expect_replan()
                 break                                      # the photos departed from the plan
         plans += 1
         if not flown:

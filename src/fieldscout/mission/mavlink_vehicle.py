@@ -80,7 +80,7 @@ from ..geo.export import fence_rings
 from ..geo.field import GeoField, geodesic_m
 from .vehicle import VehicleAccounts
 
-__all__ = ["Arrival", "LinkLostError", "MavlinkVehicle"]
+__all__ = ["REPLAN_HOLD_S", "Arrival", "LinkLostError", "MavlinkVehicle"]
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +94,9 @@ _PX4_MODES = {(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "AUT
 _PX4_LOITER, _PX4_MISSION, _PX4_RTL = (4, 3), (4, 4), (4, 5)
 _RETURNING = {"RTL", "LAND", "SMART_RTL", "AUTO.RTL", "AUTO.LAND"}
 _IN_MISSION = {"AUTO", "AUTO.MISSION"}
+#: vehicle seconds of re-planning above which the vehicle holds instead of flying on along the old
+#: plan (the last re-plan's time is the forecast); a hold costs a stop and a start, no distance
+REPLAN_HOLD_S = 1.0
 _CAMERA_COMMANDS = {203, 2000}  # MAV_CMD_DO_DIGICAM_CONTROL, MAV_CMD_IMAGE_START_CAPTURE
 
 _GCS_SYSTEM, _GCS_COMPONENT = 255, 190  # MAV_COMP_ID_MISSIONPLANNER, as ground stations identify
@@ -234,6 +237,8 @@ class MavlinkVehicle(VehicleAccounts):
     uploads, resends, rejected_fixes : int
     upload_holds : int
         In-flight uploads during which the vehicle was held in place (see ``follow_plan``).
+    replan_holds : int
+        Re-plans during which the vehicle was held in place (see ``expect_replan``).
     statustexts : deque of str
     """
 
@@ -303,6 +308,10 @@ class MavlinkVehicle(VehicleAccounts):
         self.foreign_messages = 0
         self.uploads = 0
         self.upload_holds = 0
+        self.replan_holds = 0
+        self._held: str | None = None  # the hold mode fieldscout put the vehicle in, until the next plan starts
+        self._replan_t0: float | None = None
+        self._replan_wall_s = 0.0  # the last re-plan's computing, wall seconds
         self.resends = 0
         self._upload: _Upload | None = None
         self.max_items = None if max_items is None else int(max_items)
@@ -948,19 +957,43 @@ class MavlinkVehicle(VehicleAccounts):
         stores (``max_items``), the rest window by window. During an upload that takes longer
         than flying a plot, the vehicle holds where it is."""
         plots = [int(p) for p in plots]
+        if self._replan_t0 is not None:
+            self._replan_wall_s = time.monotonic() - self._replan_t0
+            self._replan_t0 = None
         if not plots:
             return
         self._plan = plots
         if not self._started or not self._armed:
             self._ensure_flying(plots)
             return
-        self._check_mode(plots[0])  # never take the vehicle back from its pilot or its failsafe
+        if self._held is None or self._mode != self._held:
+            self._check_mode(plots[0])  # never take the vehicle back from its pilot or its failsafe
         u = self._upload
         if u is not None:
             rest = u.plots[self._cursor:]
             if rest and rest == plots[:len(rest)] and (len(rest) == len(plots) or u.more):
+                if self._held is not None:  # held for a re-plan that kept the plan: fly on
+                    self._held = None
+                    self._start_at(u, u.seqs[self._cursor])
                 return
         self._replan(plots)
+
+    def expect_replan(self) -> None:
+        """The mission loop is about to re-plan. The vehicle would fly on along the old plan
+        meanwhile, and back if the new one goes elsewhere; when the last re-plan took longer than
+        :data:`REPLAN_HOLD_S` of the vehicle's time (a slow companion computer, a large field), the
+        vehicle holds where it is (GUIDED, PX4's AUTO.LOITER) until the new plan starts."""
+        self._replan_t0 = time.monotonic()
+        if not (self._started and self._armed) or self._held is not None or self._upload is None:
+            return
+        if self._replan_wall_s * self._vehicle_rate() > REPLAN_HOLD_S and self._mode in _IN_MISSION:
+            self._hold()
+            self.replan_holds += 1
+
+    def _hold(self) -> None:
+        mode = "AUTO.LOITER" if self.autopilot is Autopilot.PX4 else "GUIDED"
+        self._set_mode(mode)
+        self._held = mode
 
     def _plan_from(self, plot: int) -> list[int]:
         """The plan from ``plot`` on; a plot outside the plan becomes the plan."""
@@ -973,13 +1006,12 @@ class MavlinkVehicle(VehicleAccounts):
         old plan while a new one goes up (hundreds of metres for 500 items over a radio, and as
         many back), so for an upload longer than flying a plot the vehicle holds where it is
         (GUIDED, PX4's AUTO.LOITER) until the new plan starts."""
-        hold = self._upload_s(self._items_of(len(plots))) > self.hold_s + 1.0
-        if hold:
-            hold_mode = "AUTO.LOITER" if self.autopilot is Autopilot.PX4 else "GUIDED"
-            self._set_mode(hold_mode)
+        if self._held is None and self._upload_s(self._items_of(len(plots))) > self.hold_s + 1.0:
+            self._hold()
             self.upload_holds += 1
+        held, self._held = self._held, None
         u = self._new_upload(plots, takeoff=False)
-        if hold and self._mode != hold_mode:  # someone else moved the vehicle meanwhile
+        if held is not None and self._mode != held:  # someone else moved the vehicle meanwhile
             self._check_mode(u.plots[0])
         self._start_at(u, u.seqs[0])
 
@@ -988,14 +1020,17 @@ class MavlinkVehicle(VehicleAccounts):
         more, as far as the autopilot stores them."""
         return min(2 * n_plots + 4, self.max_items or 1 << 30)
 
-    def _upload_s(self, n_items: int) -> float:
-        """Vehicle seconds an upload of ``n_items`` takes, at the rate of the longest upload so far."""
-        rate = 1.0  # vehicle seconds per wall second
+    def _vehicle_rate(self) -> float:
+        """Vehicle seconds per wall second (1 on a real vehicle; more on a simulator run faster)."""
         if self._clock0 is not None:
             wall = time.monotonic() - self._clock0[0]
             if wall > 0.5:
-                rate = max(1.0, (self._vehicle_ms - self._clock0[1]) / 1000.0 / wall)
-        return self._item_wall_s * n_items * rate
+                return max(1.0, (self._vehicle_ms - self._clock0[1]) / 1000.0 / wall)
+        return 1.0
+
+    def _upload_s(self, n_items: int) -> float:
+        """Vehicle seconds an upload of ``n_items`` takes, at the rate of the longest upload so far."""
+        return self._item_wall_s * n_items * self._vehicle_rate()
 
     def fly_to(self, plot: int) -> tuple[float, float]:
         """Fly to ``plot`` and hold there for its photo; return the measured ``(metres, joules)``.

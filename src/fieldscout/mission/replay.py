@@ -117,6 +117,11 @@ class ReplayVehicle:
         elif isinstance(self.inner, PlanFollower):
             self.inner.follow_plan(plots)
 
+    def expect_replan(self) -> None:
+        hook = getattr(self.inner, "expect_replan", None)
+        if not self.replay.active and hook is not None:
+            hook()
+
     def hand_over(self) -> None:
         """The last journaled observation is done: the real vehicle takes the accounts (and the
         rest of the current plan) from here."""
