@@ -55,6 +55,8 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         ("generate", "--out", "fields.csv"),
         ("generate", "--classes", "33"),  # more than a truth file stores: refused before sampling
         ("generate", "--sweeps", "0"),  # a uniform random field, not a Gibbs sample
+        ("generate", "--out", "ok.npy"),  # exists: maybe the only copy of a survey; --force replaces it
+        ("show", "ok.npy", "--out", "notes.txt"),  # the picture is a PNG
     ]
     (tmp_path / "junk.npy").write_text("not numpy")
     cases.append(("show", "junk.npy"))
@@ -64,6 +66,9 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         lines = out.stderr.strip().splitlines()
         assert len(lines) == 1 and "error" in lines[0], (args, out.stderr)
         assert "Traceback" not in out.stderr
+    assert np.load(tmp_path / "ok.npy").shape == (2, 3, 3) and not (tmp_path / "notes.txt").exists()
+    assert run_cli("generate", "--count", "1", "--rows", "3", "--cols", "3", "--out", "ok.npy", "--force",
+                   cwd=tmp_path).returncode == 0
 
 
 def test_help_version_and_python_m(tmp_path):

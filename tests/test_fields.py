@@ -465,6 +465,7 @@ def test_import_table_cli_bad_input_is_one_line_and_status_2(tmp_path):
     (tmp_path / "keep.npz").write_bytes(b"precious")
     cases = [
         ("import-table", "missing.csv"),
+        ("import-table", "ok.csv", "--cell", "2"),  # bins of point samples, without --xy
         ("import-table", "/dev/zero"),
         ("import-table", "far.csv"),
         ("import-table", "ok.csv", "--classes", "200"),

@@ -72,6 +72,13 @@ _error_rate = _number_type(float, 0.0, maximum=0.999999, what="an error rate in 
 _any_float = _number_type(float, what="a finite number")
 
 
+def _refuse_existing(out: Path, force: bool) -> None:
+    """A truth file already there may be the only copy of a real field's survey: not replaced
+    without ``--force``."""
+    if out.exists() and not force:
+        raise InputError(f"--out {out} exists: choose another name, or pass --force to replace it")
+
+
 def _out_path(text: str) -> str:
     """argparse type of ``--out``: a name, not an empty string (that would be the current folder)."""
     if not text.strip():
@@ -79,15 +86,19 @@ def _out_path(text: str) -> str:
     return text
 
 
-def _add_model_args(p: argparse.ArgumentParser) -> None:
+def _add_model_args(p: argparse.ArgumentParser, *, sources: str = "", several: bool = False) -> None:
+    """The prior's and the grid's flags; ``sources`` names the flags that bring their own grid
+    (e.g. "--truth or --field"), ``several`` whether --model takes a comma list (campaigns)."""
     p.add_argument("--model", default="m1",
-                   help="prior MRF: the paper's isotropic m1 or anisotropic m2 (campaigns: a comma list; default m1)")
-    p.add_argument("--rows", type=_positive_int, default=None,
-                   help=f"plot rows (default {DEFAULT_SHAPE[0]}; a --truth or --field brings its own)")
-    p.add_argument("--cols", type=_positive_int, default=None,
-                   help=f"plot columns (default {DEFAULT_SHAPE[1]}; a --truth or --field brings its own)")
-    p.add_argument("--classes", type=_classes, default=None,
-                   help="abundance classes K (default: the K stored with --truth, else 4)")
+                   help="prior MRF: the paper's isotropic m1 or anisotropic m2" + (", or a comma list of them"
+                                                                                   if several else "")
+                   + " (default m1)")
+    own = f"; a {sources} brings its own" if sources else ""
+    p.add_argument("--rows", type=_positive_int, default=None, help=f"plot rows (default {DEFAULT_SHAPE[0]}{own})")
+    p.add_argument("--cols", type=_positive_int, default=None, help=f"plot columns (default {DEFAULT_SHAPE[1]}{own})")
+    stored = (" (default: the K stored with a .npz --truth; a .npy truth's largest class + 1, at least 2; else 4)"
+              if "--truth" in sources else " (default 4)")
+    p.add_argument("--classes", type=_classes, default=None, help=f"abundance classes K{stored}")
     p.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=None,
                    metavar="METRES",
                    help="plot side in metres; with --plot-length, the plot's width across the rows (y, from one row "
@@ -163,7 +174,7 @@ def _add_flight_args(p: argparse.ArgumentParser, cost_help: str) -> None:
     p.add_argument("--threshold-per-goal", type=_nonneg_float, default=_REPLANNING_FLAGS["threshold_per_goal"],
                    help="replanning: replan when the deviation exceeds this times the goals (0.6)")
     p.add_argument("--planner", choices=["auto", "route", "siw"], default=_REPLANNING_FLAGS["planner"],
-                   help="route planner (auto)")
+                   help="replanning: route planner (auto)")
 
 
 DEFAULT_CLASSES = 4
@@ -321,6 +332,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in (".npz", ".npy"):
         raise InputError(f"--out {out}: name it *.npz (the fields with their K and plot size) or *.npy (the bare "
                          "class arrays)")
+    _refuse_existing(out, args.force)
     fields = model.sample(args.count, seed=args.seed, sweeps=args.sweeps)
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".npz":  # K travels with the fields: a sample need not show its top class
@@ -351,6 +363,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
     rows, cols = field.shape
     grid = FieldGrid(rows, cols, 3.0 if args.plot_size is None else args.plot_size, args.plot_length)
     out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise InputError(f"--out {out}: the picture is a PNG; name it *.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_class_map(field, grid, args.classes, out, title=f"{Path(args.fields).name} [{args.index}]", mask=mask)
     print(f"wrote {out}")
@@ -1131,6 +1145,9 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
                 raise InputError(f"--map takes TEXT=NUMBER[,TEXT=NUMBER...], got {item!r}")
             value_map[text.strip()] = np.nan if number.strip().upper() == "NA" else numbers(number, "--map")[0]
     cell: float | tuple[float, ...] | None = None
+    if args.cell is not None and not args.xy:
+        raise InputError("--cell sizes the bins of point samples: it needs --xy X,Y (a table of rows and columns "
+                         "is already on its plot grid)")
     if args.cell is not None:
         sizes = numbers(args.cell, "--cell")
         if len(sizes) not in (1, 2):
@@ -1148,6 +1165,7 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
     if out.suffix.lower() != ".npz":
         raise InputError(f"--out {out}: truth fields are saved as .npz (classes, mask, K, class rule, plot size, "
                          "source); name it *.npz")
+    _refuse_existing(out, args.force)
     if args.builtin is not None:
         if args.table is not None:
             raise InputError("give a table or --builtin, not both")
@@ -1197,6 +1215,7 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", type=_out_path, default="fields.npz",
                    help="output: a truth .npz that stores K and the plot size (default fields.npz), or a .npy of "
                    "the bare class arrays, shape (count, rows, cols)")
+    g.add_argument("--force", action="store_true", help="replace --out if it exists")
     g.set_defaults(func=_cmd_generate)
 
     s = sub.add_parser("show", help="draw one field of a truth file (.npz, or a .npy of fields) as a PNG")
@@ -1216,7 +1235,7 @@ def make_parser() -> argparse.ArgumentParser:
     from .strategies import STRATEGIES
 
     m = sub.add_parser("mission", help="fly a (simulated) field and map it (default: the paper's setting)")
-    _add_model_args(m)
+    _add_model_args(m, sources="--truth or --field")
     _add_prior_args(m)
     m.add_argument("--truth", help="truth field to fly over: a .npz (import-table) or a .npy of fields (default: "
                    "sample one from the model)")
@@ -1244,7 +1263,7 @@ def make_parser() -> argparse.ArgumentParser:
                        "autopilot, each photo classified by --camera. The vehicle is checked (GPS, battery, home), "
                        "armed, taken off, and sent home at the end, on a low battery or budget, and when a lost "
                        "link comes back. See docs/flying.md.")
-    _add_model_args(f)
+    _add_model_args(f, sources="--field")
     _add_prior_args(f)
     f.add_argument("--connect", required=True, metavar="LINK",
                    help="pymavlink link: udp:127.0.0.1:14550 (listen), tcp:HOST:PORT, /dev/ttyACM0, or "
@@ -1283,7 +1302,7 @@ def make_parser() -> argparse.ArgumentParser:
                        description="Fly every strategy on every field, from every launch point, at every budget "
                        "(each its own mission), on Dask; resumable. Writes tables.md/.csv (overall and, for "
                        "--truth fields, per field), quality_at_budget.csv, checkpoints.csv, fields.csv and figures.")
-    _add_model_args(c)
+    _add_model_args(c, sources="--truth", several=True)
     c.set_defaults(model="m1", classes=None)
     c.add_argument("--truth", action="append", metavar="FILE[,FILE...]",
                    help="real fields instead of sampled ones: .npz truth files (their stored K and mask), legacy "
@@ -1350,6 +1369,7 @@ def make_parser() -> argparse.ArgumentParser:
     t.add_argument("--plot-length", type=float, default=None, help="plot extent along the rows, metres (stored)")
     t.add_argument("--source", default=None, help="where the data come from, stored with the field (default: path)")
     t.add_argument("--out", type=_out_path, default="field.npz", help="output .npz (default field.npz)")
+    t.add_argument("--force", action="store_true", help="replace --out if it exists")
     t.set_defaults(func=_cmd_import_table)
     return parser
 

@@ -269,8 +269,8 @@ def _legacy(p: Path, arr: np.ndarray, n_classes: int | None) -> TruthFields:
     if n_classes is None:
         n_classes = max(2, hi + 1)
         if lo >= 0 and n_classes <= MAX_CLASSES:
-            log.warning("%s stores no class count: taking K = %d (its largest class + 1); pass the class count "
-                        "(--classes) to be sure", p, n_classes)
+            log.warning("%s stores no class count: taking K = %d (its largest class + 1, at least 2); pass the "
+                        "class count (--classes) to be sure", p, n_classes)
     if lo < 0 or hi >= n_classes or n_classes > MAX_CLASSES:
         raise InputError(f"{p}: classes must lie in 0..{min(n_classes, MAX_CLASSES) - 1}, found {lo}..{hi}")
     return TruthFields(arr.astype(np.int8), np.ones(arr.shape, dtype=bool), n_classes,
