@@ -872,7 +872,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
             emulator = Emulator(port, (float(lat), float(lon), args.home_alt or 0.0), personality=personality,
                                 time_scale=10.0)
             emulator.start()
-            print(f"fieldscout: flying the built-in {personality} emulator at 10x real time", file=sys.stderr)
+            print(f"fieldscout: flying the built-in {personality} emulator at 10x real time")  # not a warning
             link = f"udpin:127.0.0.1:{port}"
         try:
             vehicle = MavlinkVehicle(link, geofield, mission.cost_model, mission.budget, launch,  # type: ignore[arg-type]
@@ -1048,9 +1048,14 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             raise InputError("--count sizes sampled campaigns; --truth flies every field of its files")
         # real fields: each keeps its grid, K (stored; --classes only for a legacy .npy) and mask,
         # and is flown under every --model
+        named: set[str] = set()
         for item in (x.strip() for spec in args.truth for x in spec.split(",")):
             if not item:
                 continue
+            same = item if item.startswith("builtin:") else str(Path(item).resolve())
+            if same in named:  # flown twice, its fields would count twice in the tables
+                raise InputError(f"--truth {item}: named twice")
+            named.add(same)
             if item.startswith("builtin:"):
                 name = item.split(":", 1)[1]
                 truth = builtin(name)

@@ -281,7 +281,8 @@ def test_campaign_cli_bad_input(tmp_path):
                   ["--budgets", "100,-5"], ["--budget", "100", "--budgets", "200"], ["--truth", "builtin:nope"],
                   ["--truth", "builtin:larvae-untreated", "--rows", "10"],
                   ["--truth", "builtin:larvae-untreated", "--classes", "5"],  # it stores K = 4
-                  ["--truth", "builtin:larvae-untreated", "--count", "2"]):  # it flies its own fields
+                  ["--truth", "builtin:larvae-untreated", "--count", "2"],  # it flies its own fields
+                  ["--truth", "builtin:weeds,builtin:weeds"]):  # twice, it would count twice
         sampled = [] if "--truth" in extra else ["--count", "1"]
         out = _cli([*sampled, *extra, "--out", "c"], tmp_path, timeout=120)
         assert out.returncode == 2, (extra, out.stderr)

@@ -587,12 +587,14 @@ def _cost_rank(spec: MissionSpec) -> tuple:
 def _run(store: ResultStore, specs: list[MissionSpec], finished: int, total: int, workers: int | None,
          scheduler: str | None, progress: Callable[[int, int, float], None] | None) -> None:
     t0 = time.perf_counter()
-    if progress:
-        progress(finished, total, 0.0)
     if not specs:
+        if progress:
+            progress(finished, total, 0.0)
         return
     workers = workers or os.cpu_count() or 1
     if workers == 1 and not scheduler:
+        if progress:
+            progress(finished, total, 0.0)
         for spec in specs:
             store.put(run_one(spec))
             finished += 1
@@ -601,7 +603,9 @@ def _run(store: ResultStore, specs: list[MissionSpec], finished: int, total: int
         return
     from dask.distributed import as_completed
 
-    client, cluster = _client(workers, scheduler)
+    client, cluster = _client(workers, scheduler)  # before the progress bar: an unreachable one is one line
+    if progress:
+        progress(finished, total, time.perf_counter() - t0)
     try:
         futures = [client.submit(_run_on_one_thread, s, pure=False) for s in sorted(specs, key=_cost_rank)]
         for fut in as_completed(futures):
