@@ -57,6 +57,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         ("generate", "--sweeps", "0"),  # a uniform random field, not a Gibbs sample
         ("generate", "--out", "ok.npy"),  # exists: maybe the only copy of a survey; --force replaces it
         ("show", "ok.npy", "--out", "notes.txt"),  # the picture is a PNG
+        ("generate", "--count", "x"),  # argparse's own errors read as the commands' do
     ]
     (tmp_path / "junk.npy").write_text("not numpy")
     cases.append(("show", "junk.npy"))
@@ -64,7 +65,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         out = run_cli(*args, cwd=tmp_path)
         assert out.returncode == 2, (args, out.stderr)
         lines = out.stderr.strip().splitlines()
-        assert len(lines) == 1 and "error" in lines[0], (args, out.stderr)
+        assert len(lines) == 1 and lines[0].startswith("fieldscout: error: "), (args, out.stderr)
         assert "Traceback" not in out.stderr
     assert np.load(tmp_path / "ok.npy").shape == (2, 3, 3) and not (tmp_path / "notes.txt").exists()
     assert run_cli("generate", "--count", "1", "--rows", "3", "--cols", "3", "--out", "ok.npy", "--force",

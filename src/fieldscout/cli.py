@@ -37,7 +37,8 @@ class _Parser(argparse.ArgumentParser):
     """argparse that reports a bad command line as one line and exit status 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        command = self.prog.partition(" ")[2]  # every error reads "fieldscout: error: ...", as the commands' own
+        self.exit(2, f"fieldscout: error: {command + ': ' if command else ''}{message}\n")
 
 
 def _number_type(kind: type, minimum: float | None = None, exclusive: bool = False, maximum: float | None = None,
