@@ -1,4 +1,4 @@
-"""One way to check a scalar argument, used by every room and by the command line.
+"""One way to check a scalar argument (and a field's mask), used by every room and by the command line.
 
 The ``name`` is what the user typed: the library passes its parameter name, the command line
 its flag (``--budget``), so that the one-line error names what the user can fix. NumPy scalars
@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_bool", "check_integer", "check_number"]
+__all__ = ["check_bool", "check_integer", "check_mask", "check_number"]
 
 
 def check_number(value: object, name: str, *, minimum: float | None = None, maximum: float | None = None,
@@ -79,3 +79,18 @@ def _range(lo: float | None, hi: float | None, lo_in: bool, hi_in: bool) -> str:
     if hi is not None:
         return f" {'<=' if hi_in else '<'} {fmt(hi)}"
     return ""
+
+
+def check_mask(mask: object, shape: tuple[int, int], name: str = "mask") -> np.ndarray:
+    """``mask`` as a flat bool array over a grid of ``shape`` (rows, cols): given flat (one entry a
+    plot) or as the grid (rows, cols), of booleans or 0/1; any other shape or value is refused
+    (a transposed mask flattens without an error into a wrong field)."""
+    rows, cols = shape
+    a = np.asarray(mask)
+    if a.shape not in ((rows * cols,), (rows, cols)):
+        raise InputError(f"{name} has shape {a.shape}; the grid is {rows} x {cols}: give ({rows}, {cols}) or "
+                         f"({rows * cols},)")
+    if a.dtype != np.bool_:
+        if a.dtype.kind not in "iuf" or not np.isin(a, (0, 1)).all():
+            raise InputError(f"{name} must be booleans (or 0/1), got {a.dtype} values")
+    return a.astype(bool).ravel()

@@ -6,6 +6,7 @@ from fieldscout.errors import InputError
 from fieldscout.mission import (
     NoisySensor,
     SimulatedUAV,
+    TruthSensor,
     check_vehicle,
     energy_cost_model,
     get_cost_model,
@@ -153,3 +154,22 @@ def test_replanning_uses_its_budget_after_the_neighbour_rule_runs_dry():
     assert strict.summary["observations"] < 0.4 * 425 < relaxed.summary["observations"]
     assert relaxed.summary["stop_reason"] == "sampling limit reached"
     assert len(set(relaxed.path)) == len(relaxed.path)
+
+
+def test_a_bad_header_or_sensor_is_refused_before_the_journal_is_touched(tmp_path):
+    grid = fs.FieldGrid(4, 5)
+    model = fs.mrf.m1(grid)
+    truth = model.sample(1, seed=1)[0]
+    journal = tmp_path / "keep.jsonl"
+    mission = fs.Mission("lattice", budget=60)
+    mission.fly(model, truth, journal=journal)
+    kept = journal.read_bytes()
+    for header, says in (({"note": np.float32(1)}, "plain JSON data"), ({"truth": "x"}, "'truth'"),
+                         ({"version": 99}, "'version'"), ({"mission": {}}, "journal's own")):
+        with pytest.raises(fs.InputError, match=says):
+            mission.fly(model, truth, journal=journal, header=header)
+        assert journal.read_bytes() == kept
+    for sensor, says in ((TruthSensor(np.zeros((3, 3), int)), "9 plots, the field 20"), (object(), "no observe"),
+                         (NoisySensor.symmetric(truth, 5, 0.1), "sees 5 classes, the model has 4")):
+        with pytest.raises(fs.InputError, match=says):
+            mission.fly(model, truth, sensor=sensor)

@@ -1,4 +1,5 @@
 import itertools
+import re
 import warnings
 
 import numpy as np
@@ -227,3 +228,20 @@ def test_masked_plots_are_absent(make):
     assert np.all(np.isnan(gains.reshape(4, 5)[:, 4]))
     fields = masked.sample(3, seed=1, sweeps=10)
     assert np.all(fields[:, :, 4] == 0)
+
+
+@pytest.mark.parametrize(("observed", "says"), [
+    ([(0, 1), (3, 2)], "got a list"),  # (plot, class) pairs: read as (plots, classes) it would be {0: 3, 1: 2}
+    ({0: 1.5}, "observed classes must be integers, got"),
+    ({1.5: 1}, "observed plots must be integers, got"),
+    ((np.array([0.5]), [1]), "observed plots must be integers"),
+    ({0: np.nan}, "observed classes must be integers"),
+    ({"a": 1}, "observed plots must be integers"),
+    ({(0, 1): 1}, "observed plots must be integers, one per photo"),
+    ({0: True}, "observed classes must be integers"),
+])
+def test_observations_a_cast_would_change_are_refused(observed, says):
+    model = fs.mrf.m1(fs.FieldGrid(4, 5))
+    with pytest.raises(fs.InputError, match=re.escape(says)):
+        model.posterior(observed)
+    assert model.posterior({0: 1.0, 3: np.int64(2)}).observed == {0: 1, 3: 2}  # whole numbers are fine

@@ -44,3 +44,17 @@ def test_log_score_counts_each_edge_once():
 def test_bad_potentials_are_rejected(call, needle):
     with pytest.raises(ValueError, match=needle):
         call(fs.FieldGrid(2, 2))
+
+
+def test_a_mask_of_another_shape_or_values_is_refused():
+    grid = fs.FieldGrid(8, 10)
+    inside = np.ones((8, 10), bool)
+    inside[7, :3] = False
+    assert np.array_equal(fs.mrf.m1(grid, mask=inside).mask, inside.ravel())  # as the grid, or flat
+    assert np.array_equal(fs.mrf.m1(grid, mask=inside.ravel().astype(int)).mask, inside.ravel())
+    for bad, says in ((np.ones((10, 8)), r"shape \(10, 8\); the grid is 8 x 10"), (np.full(80, 0.3), "booleans"),
+                      (np.full(80, np.nan), "booleans"), (np.ones(81, bool), r"shape \(81,\)")):
+        with pytest.raises(fs.InputError, match=says):
+            fs.mrf.m1(grid, mask=bad)
+    with pytest.raises(fs.InputError, match="the grid is 8 x 10"):
+        fs.mrf.fit_full_map(grid, np.zeros((8, 10), int), np.ones((10, 8), bool))

@@ -35,7 +35,7 @@ from .knowledge import Learner, MapKnowledge, PriorLearner, describe_prior
 from .loop import DecisionClock, MissionState, fly
 from .observers import Observers, TraceRecorder
 from .replay import Replay
-from .vehicle import Sensor, SimulatedUAV, TruthSensor, Vehicle
+from .vehicle import NoisySensor, Sensor, SimulatedUAV, TruthSensor, Vehicle
 from .warmup import compile_kernels
 
 __all__ = ["Mission", "MissionResult", "default_launch", "model_fingerprint", "run_mission"]
@@ -175,12 +175,23 @@ class Mission:
         except (KeyError, TypeError) as exc:
             raise InputError(f"not a mission configuration ({exc})") from None
 
-    def header(self, model: PairwiseMRF, truth: ArrayLike | None, **extra: Any) -> dict[str, Any]:
+    def header(self, model: PairwiseMRF, truth: ArrayLike | None,
+               extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """What the journal's first line records: these settings, the prior's and the truth's
         fingerprints, and anything the caller adds (the command line's own settings)."""
-        return {"mission": self.to_config(), "model": {"name": model.name, "fingerprint": model_fingerprint(model)},
-                "grid": _grid_record(model.grid),
-                "truth": None if truth is None else array_fingerprint(np.asarray(truth)), **extra}
+        own = {"mission": self.to_config(), "model": {"name": model.name, "fingerprint": model_fingerprint(model)},
+               "grid": _grid_record(model.grid),
+               "truth": None if truth is None else array_fingerprint(np.asarray(truth))}
+        extra = dict(extra or {})
+        clash = sorted(({"type", "version"} | set(own)) & set(extra))
+        if clash:  # overwritten, the journal could never be resumed
+            raise InputError(f"header keys {', '.join(map(repr, clash))} are the journal's own; name yours otherwise")
+        try:  # before the journal's file is opened (and emptied)
+            json.dumps(extra, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"header must hold plain JSON data (str, int, float, bool, None, lists, dicts): {exc}"
+                             ) from None
+        return {**own, **extra}
 
     def launch_plot(self, model: PairwiseMRF) -> int:
         grid = model.grid
@@ -247,6 +258,12 @@ class Mission:
             if t_true is None:
                 raise InputError("a simulated mission needs the truth field (or pass a sensor)")
             sensor = TruthSensor(t_true)
+        elif not isinstance(sensor, Sensor):
+            raise InputError(f"sensor {type(sensor).__name__} has no observe(plot) and likelihood(observed) methods")
+        elif isinstance(sensor, TruthSensor | NoisySensor) and sensor.truth.size != model.grid.n_plots:
+            raise InputError(f"the sensor's truth has {sensor.truth.size} plots, the field {model.grid.n_plots}")
+        elif isinstance(sensor, NoisySensor) and sensor.confusion.shape[0] != model.n_classes:
+            raise InputError(f"the sensor sees {sensor.confusion.shape[0]} classes, the model has {model.n_classes}")
         if vehicle is None:
             vehicle = SimulatedUAV(model.grid, cm, self.budget, launch)
         elif vehicle.launch != launch:
@@ -265,7 +282,7 @@ class Mission:
         writer = None
         if journal is not None:
             jr = Journal(journal, resume=True) if contents is not None else Journal(
-                journal, self.header(model, t_true, **dict(header or {})))
+                journal, self.header(model, t_true, header))
             writer = JournalWriter(jr, contents)
             watchers.insert(1, writer)
         if learner is None and self.learn:

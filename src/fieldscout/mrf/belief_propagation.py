@@ -71,22 +71,40 @@ class BPOptions:
             )
 
 
+def _whole_numbers(values: Any, what: str) -> NDArray[np.int64]:
+    """``values`` as a 1-D int64 array, refusing what a cast would silently change (1.5, NaN, text)."""
+    try:
+        a = np.atleast_1d(np.asarray(values))
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be integers") from None
+    if a.ndim != 1 or a.dtype == np.bool_ or a.dtype.kind not in "iuf":
+        raise InputError(f"{what} must be integers, one per photo; got {np.asarray(values).tolist()!r}"[:200])
+    if a.dtype.kind == "f":
+        whole = np.isfinite(a) & (a == np.round(a))
+        if not whole.all():
+            raise InputError(f"{what} must be integers, got {a[~whole][0]!r}")
+    return a.astype(np.int64)
+
+
 def normalise_observations(
     grid: FieldGrid, n_classes: int, observed: Mapping[int, int] | tuple[ArrayLike, ArrayLike] | None
 ) -> dict[int, int]:
-    """Check ``observed`` (dict plot -> class, or ``(plots, classes)``) and return a plain dict."""
+    """Check ``observed`` (dict plot -> class, or a tuple ``(plots, classes)``) and return a plain dict."""
     if observed is None:
         return {}
     if isinstance(observed, Mapping):
-        plots = np.fromiter(observed.keys(), dtype=np.int64, count=len(observed))
-        classes = np.fromiter(observed.values(), dtype=np.int64, count=len(observed))
+        plots = _whole_numbers(list(observed.keys()), "observed plots")
+        classes = _whole_numbers(list(observed.values()), "observed classes")
     else:
+        if not isinstance(observed, tuple):  # [(plot, class), ...] would unpack as (plots, classes) at two photos
+            raise InputError(f"observed must be a dict {{plot: class}} or a tuple (plots, classes), got a "
+                             f"{type(observed).__name__} (for (plot, class) pairs: dict(pairs))")
         try:
             plots_in, classes_in = observed
         except (TypeError, ValueError):
-            raise InputError("observed must be a dict {plot: class} or a pair (plots, classes)") from None
-        plots = np.atleast_1d(np.asarray(plots_in)).astype(np.int64)
-        classes = np.atleast_1d(np.asarray(classes_in)).astype(np.int64)
+            raise InputError("observed must be a dict {plot: class} or a tuple (plots, classes)") from None
+        plots = _whole_numbers(plots_in, "observed plots")
+        classes = _whole_numbers(classes_in, "observed classes")
         if plots.shape != classes.shape:
             raise InputError(
                 f"observed plots and classes differ in length: {plots.shape} vs {classes.shape}"

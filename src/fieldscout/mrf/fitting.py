@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._threads import map_on_threads
 from ..errors import InputError
 from ..grid import FieldGrid
+from ..validation import check_mask
 from . import _fitting_kernels, _kernels
 from .belief_propagation import FALLBACK_DAMPING, normalise_observations
 from .model import PAIR_FORMS, PairForm, PairwiseMRF, pair_feature, parametric
@@ -1362,12 +1363,12 @@ def fit_full_map(
     if isinstance(grid_or_model, PairwiseMRF):
         grid = grid_or_model.grid
         k = grid_or_model.n_classes if n_classes is None else n_classes
-        m = grid_or_model.mask if mask is None else np.asarray(mask, dtype=bool).ravel()
+        m = grid_or_model.mask if mask is None else check_mask(mask, grid_or_model.grid.shape)
     elif isinstance(grid_or_model, FieldGrid):
         grid = grid_or_model
         x = np.asarray(field_map)
         k = n_classes if n_classes is not None else max(2, int(x.max()) + 1 if x.size else 2)
-        m = np.ones(grid.n_plots, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).ravel()
+        m = np.ones(grid.n_plots, dtype=bool) if mask is None else check_mask(mask, grid.shape)
     else:
         raise InputError(f"grid_or_model must be a FieldGrid or PairwiseMRF, got {type(grid_or_model)!r}")
     if m.shape != (grid.n_plots,):

@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 from ..grid import FieldGrid
+from ..validation import check_mask
 
 if TYPE_CHECKING:
     from .belief_propagation import Posterior
@@ -107,9 +108,7 @@ class PairwiseMRF:
             raise InputError("log_unary must be finite or -inf, with one allowed class per plot")
         object.__setattr__(self, "log_unary", _readonly(u))
         object.__setattr__(self, "params", dict(self.params))
-        m = np.ones(n, dtype=bool) if self.mask is None else np.asarray(self.mask, dtype=bool).ravel()
-        if m.shape != (n,):
-            raise InputError(f"mask must have {n} entries (one per plot), got {np.asarray(self.mask).shape}")
+        m = np.ones(n, dtype=bool) if self.mask is None else check_mask(self.mask, self.grid.shape)
         if not m.any():
             raise InputError("mask leaves no plot inside the field")
         m = m.copy()
@@ -125,7 +124,7 @@ class PairwiseMRF:
         """The same model restricted to the plots where ``mask`` is True."""
         import dataclasses
 
-        return dataclasses.replace(self, mask=np.asarray(mask, dtype=bool).ravel())
+        return dataclasses.replace(self, mask=check_mask(mask, self.grid.shape))
 
     # --------------------------------------------------------------- potentials
     @property
