@@ -78,5 +78,13 @@ def test_metrics_and_eq2():
     assert fs.eps_per_plot([0, 1, 2, 0], truth) == 0.75
     assert fs.utility(np.eye(4)) == 4.0
     assert fs.mpm_map(np.eye(3)[[2, 0]]).tolist() == [2, 0]
-    with pytest.raises(ValueError, match="differ in size"):
+    with pytest.raises(ValueError, match="differ in shape"):
         fs.ces([0, 1], truth)
+    square = np.arange(6).reshape(2, 3) % 4
+    for estimate, says in ((square.T, "differ in shape"), (np.full(6, np.nan), "whole numbers"),
+                           (square + 0.4, "whole numbers"), (-square - 1, "negative class"), ("abc", "integers")):
+        with pytest.raises(fs.InputError, match=says):
+            fs.ces(estimate, square)
+    with pytest.raises(fs.InputError, match="no plot"):
+        fs.ces(square, square, mask=np.zeros(6, bool))
+    assert fs.ces(np.where(square > 0, square, -1), square, mask=square > 0) == 1.0  # -1 outside the field

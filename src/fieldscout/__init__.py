@@ -11,12 +11,14 @@ configure_numba_cache()  # before any kernel module imports numba
 
 from . import costs, experiments, fields, geo, mission, mrf, planning, quality, strategies  # noqa: E402
 from .costs import CostModel, get_cost_model  # noqa: E402
-from .errors import FieldscoutError, InputError  # noqa: E402
+from .errors import ConvergenceError, ConvergenceWarning, FieldscoutError, InputError  # noqa: E402
 from .grid import FieldGrid  # noqa: E402
 from .mission import Mission, run_mission  # noqa: E402
 from .quality import ces, eps_per_plot, expected_gain, mpm_map, utility  # noqa: E402
 
 __all__ = [
+    "ConvergenceError",
+    "ConvergenceWarning",
     "CostModel",
     "FieldGrid",
     "FieldscoutError",

@@ -62,17 +62,33 @@ def utility(marginals: ArrayLike) -> float:
     return float(np.round(np.asarray(marginals).max(axis=-1).sum(), 12))
 
 
+def _class_map(values: ArrayLike, name: str) -> NDArray[np.int64]:
+    a = np.asarray(values)
+    if a.dtype == np.bool_ or a.dtype.kind not in "iuf":
+        raise InputError(f"{name} must be a map of classes (integers), got {a.dtype} values")
+    if a.dtype.kind == "f":
+        odd = ~(np.isfinite(a) & (a == np.round(a)))
+        if odd.any():
+            raise InputError(f"{name} must be a map of classes (whole numbers), got {a[odd].flat[0]!r}")
+    return a.astype(np.int64)
+
+
 def _check_maps(estimate: ArrayLike, truth: ArrayLike, mask: ArrayLike | None):
-    e = np.asarray(estimate).ravel()
-    t = np.asarray(truth).ravel()
-    if e.shape != t.shape:
-        raise InputError(f"estimate and truth differ in size: {e.size} vs {t.size}")
-    if mask is None:
-        return e, t
-    m = np.asarray(mask, dtype=bool).ravel()
-    if m.shape != e.shape:
-        raise InputError(f"mask has {m.size} plots, the maps {e.size}")
-    return e[m], t[m]
+    e, t = _class_map(estimate, "estimate"), _class_map(truth, "truth")
+    if e.size != t.size or (e.ndim > 1 and t.ndim > 1 and e.shape != t.shape):  # a transposed map is not the map
+        raise InputError(f"estimate and truth differ in shape: {e.shape} vs {t.shape}")
+    e, t = e.ravel(), t.ravel()
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool).ravel()
+        if m.shape != e.shape:
+            raise InputError(f"mask has {m.size} plots, the maps {e.size}")
+        e, t = e[m], t[m]
+    if e.size == 0:
+        raise InputError("the maps hold no plot (inside the mask) to score")
+    for name, a in (("estimate", e), ("truth", t)):
+        if (a < 0).any():  # outside a mask, -1 marks a plot not in the field
+            raise InputError(f"{name} holds a negative class ({int(a.min())}) inside the field; classes are 0..K-1")
+    return e, t
 
 
 def eps_per_plot(estimate: ArrayLike, truth: ArrayLike, mask: ArrayLike | None = None) -> float:

@@ -353,3 +353,11 @@ def test_a_scheduler_that_does_not_answer_is_named(monkeypatch):
         campaign._client(1, "tcp://127.0.0.1:1")
     with pytest.raises(fs.InputError, match="not a Dask scheduler address"):
         campaign._client(1, "garbage")
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5])
+def test_a_worker_count_below_one_is_refused(tmp_path, workers):
+    fields = {"m1": fs.mrf.m1(fs.FieldGrid(4, 5)).sample(1, seed=0)}
+    with pytest.raises(fs.InputError, match="workers"):
+        run_campaign(fields, ["lattice"], tmp_path / "c", workers=workers)
+    assert not (tmp_path / "c").exists()

@@ -504,6 +504,8 @@ def run_campaign(
     budget_list = _budgets(cm.name, budget, budgets)
     launches = parse_launches(launches)
     seed = check_integer(seed, "seed", minimum=0)
+    if workers is not None:  # 0 would have meant "every core"
+        workers = check_integer(workers, "workers", minimum=1)
     sizes = field_plot_sizes(flist, plot_size, plot_length)
     plot_size = 3.0 if plot_size is None else check_number(plot_size, "plot_size", minimum=0.0, include_minimum=False)
     sampling_limit = check_number(sampling_limit, "sampling_limit", minimum=0.0, maximum=1.0,
