@@ -456,3 +456,14 @@ def test_a_zero_heavy_strip_is_not_painted_with_the_middle_class():
         painted[decreasing] = np.bincount(res.model.posterior(photos).map(), minlength=3)
     assert painted[True][0] >= 0.9 * grid.n_plots
     assert painted[False][1] > painted[False][0]  # what the equal-potential centre did
+
+
+def test_a_warm_start_from_another_field_is_refused():
+    small = fs.mrf.m1(fs.FieldGrid(5, 5))
+    model = fs.mrf.m1(fs.FieldGrid(8, 10))
+    truth = model.sample(1, seed=2)[0].ravel()
+    other = fs.mrf.fit_parameters(small, {p: int(small.sample(1, seed=1)[0].ravel()[p]) for p in range(0, 25, 3)})
+    photos = {p: int(truth[p]) for p in range(0, 80, 4)}
+    with pytest.raises(InputError, match="the fit of another field"):
+        fs.mrf.fit_parameters(model, photos, warm_start=other)
+    fs.mrf.fit_parameters(model, photos, warm_start=other.parameters)  # its values are a fine start

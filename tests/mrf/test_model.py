@@ -58,3 +58,10 @@ def test_a_mask_of_another_shape_or_values_is_refused():
             fs.mrf.m1(grid, mask=bad)
     with pytest.raises(fs.InputError, match="the grid is 8 x 10"):
         fs.mrf.fit_full_map(grid, np.zeros((8, 10), int), np.ones((10, 8), bool))
+
+
+@pytest.mark.parametrize(("kwargs", "says"), [({"n_classes": 2.5}, "n_classes"), ({"n_classes": "4"}, "n_classes"),
+                                              ({"beta": "2"}, "beta"), ({"beta": -1.0}, "beta must be a number >= 0")])
+def test_the_papers_models_name_a_bad_setting(kwargs, says):
+    with pytest.raises(fs.InputError, match=says):
+        fs.mrf.m1(fs.FieldGrid(3, 3), **kwargs)

@@ -910,6 +910,12 @@ def _start(model: PairwiseMRF, warm_start: Any, pair_form: PairForm | None,
            prior: ParameterPrior) -> tuple[MRFParameters, FitResult | None]:
     previous = None
     if isinstance(warm_start, FitResult):
+        other = warm_start.model
+        if other.grid.shape != model.grid.shape or not np.array_equal(other.mask, model.mask):
+            raise InputError(f"warm_start is the fit of another field ({other.grid.shape[0]} x "
+                             f"{other.grid.shape[1]} plots, {int(other.mask.sum())} inside; this one "
+                             f"{model.grid.shape[0]} x {model.grid.shape[1]}, {int(model.mask.sum())}): its state "
+                             "does not carry over; pass its .parameters to start from its values")
         previous, start = warm_start, warm_start.parameters
     elif isinstance(warm_start, MRFParameters):
         start = warm_start

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 from ..grid import FieldGrid
-from ..validation import check_mask
+from ..validation import check_integer, check_mask, check_number
 
 if TYPE_CHECKING:
     from .belief_propagation import Posterior
@@ -209,9 +209,8 @@ def _distance_potential(n_classes: int, beta: float) -> NDArray[np.float64]:
 
 
 def _check_beta(name: str, value: float) -> float:
-    if isinstance(value, bool) or not np.isfinite(value):
-        raise InputError(f"{name} must be a finite number, got {value!r}")
-    return float(value)
+    # the paper's couplings are attractive (0: independent plots); other potentials: from_potentials
+    return check_number(value, name, minimum=0.0)
 
 
 def m1(grid: FieldGrid, n_classes: int = 4, beta: float = 2.0, mask: ArrayLike | None = None) -> PairwiseMRF:
@@ -223,6 +222,7 @@ def m1(grid: FieldGrid, n_classes: int = 4, beta: float = 2.0, mask: ArrayLike |
     >>> m.log_along[0].tolist()
     [2.0, 1.5, 1.0, 0.5]
     """
+    n_classes = check_integer(n_classes, "n_classes", minimum=2)
     beta = _check_beta("beta", beta)
     pot = _distance_potential(n_classes, beta)
     return PairwiseMRF(grid, n_classes, pot, pot, np.zeros(n_classes), "m1", {"beta": beta}, mask)
@@ -231,6 +231,7 @@ def m1(grid: FieldGrid, n_classes: int = 4, beta: float = 2.0, mask: ArrayLike |
 def m2(grid: FieldGrid, n_classes: int = 4, beta_t: float = 4.0, beta_o: float = 1.0,
        mask: ArrayLike | None = None) -> PairwiseMRF:
     """The paper's anisotropic model M2: ``beta_t`` along rows (tillage), ``beta_o`` across rows."""
+    n_classes = check_integer(n_classes, "n_classes", minimum=2)
     beta_t = _check_beta("beta_t", beta_t)
     beta_o = _check_beta("beta_o", beta_o)
     return PairwiseMRF(
