@@ -173,3 +173,17 @@ def test_a_bad_header_or_sensor_is_refused_before_the_journal_is_touched(tmp_pat
                          (NoisySensor.symmetric(truth, 5, 0.1), "sees 5 classes, the model has 4")):
         with pytest.raises(fs.InputError, match=says):
             mission.fly(model, truth, sensor=sensor)
+
+
+def test_a_truth_marked_minus_one_outside_the_field_flies(tmp_path):
+    """The campaign's field files mark plots outside the field -1: run_mission takes them as they are."""
+    inside = np.ones((4, 5), bool)
+    inside[0, :2] = False
+    model = fs.mrf.m1(fs.FieldGrid(4, 5), mask=inside)
+    truth = model.sample(1, seed=0)[0].astype(int)
+    zeros = run_mission(np.where(inside, truth, 0), model, "lattice", "paper", 60)
+    marked = run_mission(np.where(inside, truth, -1), model, "lattice", "paper", 60)
+    assert marked.path == zeros.path and marked.summary["ces"] == zeros.summary["ces"]
+    truth[1, 1] = 7
+    with pytest.raises(InputError, match=r"inside the field must lie in 0\.\.3, found 0\.\.7"):
+        run_mission(truth, model, "lattice", "paper", 60)

@@ -97,9 +97,13 @@ def _check_truth(truth: ArrayLike | None, model: PairwiseMRF) -> NDArray[np.int6
         raise InputError(f"truth has shape {t.shape}, the model's field is {model.grid.shape}")
     if not np.issubdtype(t.dtype, np.integer):
         raise InputError(f"truth must hold integer classes, got dtype {t.dtype}")
-    if t.min() < 0 or t.max() >= model.n_classes:
-        raise InputError(f"truth classes must lie in 0..{model.n_classes - 1}, found {t.min()}..{t.max()}")
-    return t.astype(np.int64)
+    inside = model.mask.reshape(t.shape)
+    v = t[inside]
+    if v.min() < 0 or v.max() >= model.n_classes:
+        where = " inside the field" if not inside.all() else ""
+        raise InputError(f"truth classes{where} must lie in 0..{model.n_classes - 1}, found {v.min()}..{v.max()}")
+    # outside the field (a campaign's files mark it -1) no plot is flown or scored
+    return np.where(inside, t, 0).astype(np.int64)
 
 
 @dataclass(frozen=True)
