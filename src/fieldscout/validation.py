@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_bool", "check_integer", "check_mask", "check_number"]
+__all__ = ["check_bool", "check_integer", "check_mask", "check_number", "check_seed"]
 
 
 def check_number(value: object, name: str, *, minimum: float | None = None, maximum: float | None = None,
@@ -94,3 +94,12 @@ def check_mask(mask: object, shape: tuple[int, int], name: str = "mask") -> np.n
         if a.dtype.kind not in "iuf" or not np.isin(a, (0, 1)).all():
             raise InputError(f"{name} must be booleans (or 0/1), got {a.dtype} values")
     return a.astype(bool).ravel()
+
+
+def check_seed(seed: object, name: str = "seed") -> np.random.Generator:
+    """A seed (an integer >= 0, or ``None`` for fresh entropy) or a Generator, as a Generator."""
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if seed is not None:
+        seed = check_integer(seed, name, minimum=0)
+    return np.random.default_rng(seed)

@@ -239,3 +239,17 @@ def test_learning_lifts_a_real_survey_field_above_its_commonest_class():
     fixed = run_mission(truth, model, "lattice", "energy", 60_000.0)
     learned = run_mission(truth, model, "lattice", "energy", 60_000.0, learn=True)
     assert fixed.summary["ces"] < share < learned.summary["ces"]
+
+
+def test_resume_takes_the_journals_path(tmp_path):
+    model = fs.mrf.m1(fs.FieldGrid(5, 6))
+    truth = model.sample(1, seed=4)[0]
+    mission = fs.Mission("replanning", budget=120, seed=2)
+    full = mission.fly(model, truth, journal=tmp_path / "j.jsonl")
+    again = mission.fly(model, truth, resume=tmp_path / "j.jsonl")
+    assert again.path == full.path
+    assert mission.fly(model, truth, resume=str(tmp_path / "j.jsonl")).path == full.path
+    with pytest.raises(fs.InputError, match="resume takes a journal"):
+        mission.fly(model, truth, resume=[{"a": 1}])
+    with pytest.raises(fs.InputError, match="seed must be an integer >= 0"):
+        model.sample(1, seed=-1)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,7 +31,7 @@ from ..mrf.model import PairwiseMRF
 from ..quality import ces, eps_per_plot
 from ..strategies import DEFAULT_STRATEGY, Strategy, make_strategy
 from ..validation import check_bool, check_integer, check_number
-from .journal import Journal, JournalContents, JournalWriter, ReplayedPlansCheck
+from .journal import Journal, JournalContents, JournalWriter, ReplayedPlansCheck, read_journal
 from .knowledge import Learner, MapKnowledge, PriorLearner, describe_prior
 from .loop import DecisionClock, MissionState, fly
 from .observers import Observers, TraceRecorder
@@ -220,7 +221,7 @@ class Mission:
         vehicle: Vehicle | None = None,
         journal: str | Path | None = None,
         header: Mapping[str, Any] | None = None,
-        resume: JournalContents | Sequence[dict[str, Any]] | None = None,
+        resume: JournalContents | Sequence[dict[str, Any]] | str | os.PathLike | None = None,
         observers: Sequence[object] = (),
         progress: Callable[[dict[str, Any]], None] | None = None,
         learner: Learner | None = None,
@@ -239,8 +240,9 @@ class Mission:
             JSON-lines journal to write (a new one, or appended to when resuming).
         header : mapping, optional
             Extra entries for a new journal's header (the command line's settings).
-        resume : JournalContents or observation records, optional
-            An interrupted run of this same mission: it is replayed through the same decisions
+        resume : path, JournalContents or observation records, optional
+            An interrupted run of this same mission (its journal's path, or what
+            :func:`~fieldscout.mission.read_journal` read from it): it is replayed through the same decisions
             without flying (checked against the journal's fingerprints and records), then the
             mission goes on.
         observers : sequence
@@ -398,12 +400,19 @@ def _grid_record(grid: FieldGrid) -> dict[str, Any]:
             "plot_length_m": grid.plot_length_m}
 
 
-def _contents(resume: JournalContents | Sequence[dict[str, Any]] | None) -> JournalContents | None:
+def _contents(resume: JournalContents | Sequence[dict[str, Any]] | str | os.PathLike | None
+              ) -> JournalContents | None:
     if resume is None:
         return None
     if isinstance(resume, JournalContents):
         return resume
+    if isinstance(resume, str | os.PathLike):  # the journal's file: the natural thing to pass
+        return read_journal(Path(resume))
     records = list(resume)
+    if not (all(isinstance(r, Mapping) for r in records)
+            and all("plot" in r for r in records if r.get("type", "observation") == "observation")):
+        raise InputError("resume takes a journal (its path, or read_journal's contents), or its observation "
+                         "records (dicts with 'plot', 'observed', ...)")
     if not records:
         return None
     return JournalContents({}, [r for r in records if r.get("type", "observation") == "observation"],

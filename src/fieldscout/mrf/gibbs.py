@@ -11,6 +11,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from ..validation import check_seed
 from .model import PairwiseMRF
 
 __all__ = ["DEFAULT_SWEEPS", "conditional_logits", "gibbs_sample"]
@@ -62,7 +63,7 @@ def gibbs_sample(
         raise InputError(f"sweeps must be a non-negative integer, got {sweeps!r}")
     if model.n_classes > 127:
         raise InputError(f"int8 fields hold at most 127 classes, the model has {model.n_classes}")
-    rng = np.random.default_rng(seed)
+    rng = check_seed(seed)
     rows, cols = model.grid.shape
     x = rng.integers(0, model.n_classes, size=(int(count), rows, cols))
     colour = (np.add.outer(np.arange(rows), np.arange(cols)) % 2).astype(bool)
