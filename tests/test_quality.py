@@ -88,3 +88,18 @@ def test_metrics_and_eq2():
     with pytest.raises(fs.InputError, match="no plot"):
         fs.ces(square, square, mask=np.zeros(6, bool))
     assert fs.ces(np.where(square > 0, square, -1), square, mask=square > 0) == 1.0  # -1 outside the field
+
+
+def test_expected_gain_and_the_confusion_name_a_bad_setting():
+    from fieldscout.mission import symmetric_confusion
+
+    post = fs.mrf.m1(fs.FieldGrid(4, 5)).posterior({0: 1})
+    for kwargs, says in (({"tol": -1.0}, "tol"), ({"max_sweeps": 0}, "max_sweeps"),
+                         ({"window_half": (1, 2, 3)}, "window_half")):
+        with pytest.raises(fs.InputError, match=says):
+            fs.expected_gain(post, **kwargs)
+    with pytest.raises(fs.InputError, match="posterior must be a Posterior"):
+        fs.expected_gain(post.marginals)
+    with pytest.raises(fs.InputError, match="n_classes"):
+        symmetric_confusion(1, 0.1)
+    assert np.allclose(symmetric_confusion(2, 0.1).sum(axis=1), 1.0)

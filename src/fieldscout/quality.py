@@ -19,6 +19,7 @@ from .grid import FieldGrid
 from .mrf import _kernels
 from .mrf.belief_propagation import Posterior
 from .mrf.model import PairwiseMRF
+from .validation import check_integer, check_number
 
 __all__ = [
     "DEFAULT_GAIN_RADIUS_M",
@@ -215,9 +216,15 @@ def expected_gain(
     ndarray, shape (N,)
         The gain of each plot; ``nan`` for observed plots (and non-candidates).
     """
+    if not isinstance(posterior, Posterior):
+        raise InputError(f"posterior must be a Posterior (model.posterior(...)), got {type(posterior).__name__}")
     grid = posterior.grid
     if not np.isfinite(radius_m) or radius_m < 0:
         raise InputError(f"radius_m must be a non-negative number, got {radius_m!r}")
+    tol = check_number(tol, "tol", minimum=0.0, include_minimum=False)
+    max_sweeps = check_integer(max_sweeps, "max_sweeps", minimum=1)
+    if window_half is not None and np.ndim(window_half) == 1 and np.size(window_half) != 2:
+        raise InputError(f"window_half must be an int or (rows, cols), got {window_half!r}")
     half = _for_object(posterior, ("half", float(radius_m)), lambda: gain_window_half(posterior, radius_m)) \
         if window_half is None else window_half
     half_r, half_c = cast("tuple[int, int]", (half, half) if np.ndim(half) == 0 else half)

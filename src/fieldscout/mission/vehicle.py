@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..costs import CostModel, affordable
 from ..errors import BudgetExceededError, CameraError, FieldscoutError, InputError
 from ..grid import FieldGrid
-from ..validation import check_number
+from ..validation import check_integer, check_number
 
 __all__ = ["CheckedSensor", "NoisySensor", "PlanFollower", "Sensor", "SimulatedUAV", "TruthSensor", "Vehicle",
            "VehicleAccounts", "symmetric_confusion"]
@@ -288,6 +288,7 @@ class NoisySensor:
 def symmetric_confusion(n_classes: int, error_rate: float) -> NDArray[np.float64]:
     """``P(see j | true k)``: right with probability ``1 - error_rate``, else an adjacent class."""
     rate = check_number(error_rate, "error rate", minimum=0.0, maximum=1.0, include_maximum=False)
+    n_classes = check_integer(n_classes, "n_classes", minimum=2)  # one class has no other to mistake it for
     c = np.eye(n_classes) * (1 - rate)
     for k in range(n_classes):
         nb = [j for j in (k - 1, k + 1) if 0 <= j < n_classes]
