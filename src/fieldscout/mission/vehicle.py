@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from types import TracebackType
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -114,24 +114,23 @@ class CheckedSensor:
         why = "" if exc is None else f": {type(exc).__name__}: {' '.join(str(exc).split())[:160]}"
         return CameraError(f"{self.name} failed {what}{why}")
 
-    def observe(self, plot: int) -> int:
+    def _ask(self, method: Any, arg: int, what: str) -> Any:
+        """``method(arg)`` of the plug-in; whatever it raises (but fieldscout's own) becomes a CameraError."""
         try:
-            seen = self.inner.observe(plot)
+            return method(arg)
         except FieldscoutError:
             raise
         except Exception as exc:
-            raise self._fail(f"at plot {plot}", exc) from exc
+            raise self._fail(what, exc) from exc
+
+    def observe(self, plot: int) -> int:
+        seen = self._ask(self.inner.observe, plot, f"at plot {plot}")
         if isinstance(seen, bool) or not isinstance(seen, int | np.integer) or not 0 <= seen < self.n_classes:
             raise self._fail(f"at plot {plot}: it told {seen!r}, not a class 0..{self.n_classes - 1}")
         return int(seen)
 
     def likelihood(self, observed: int) -> NDArray[np.float64] | None:
-        try:
-            row = self.inner.likelihood(observed)
-        except FieldscoutError:
-            raise
-        except Exception as exc:
-            raise self._fail(f"to give the likelihood of class {observed}", exc) from exc
+        row = self._ask(self.inner.likelihood, observed, f"to give the likelihood of class {observed}")
         if row is None:
             return None
         lik = np.asarray(row, dtype=np.float64)
