@@ -81,8 +81,8 @@ def test_metrics_and_eq2():
     with pytest.raises(ValueError, match="differ in shape"):
         fs.ces([0, 1], truth)
     square = np.arange(6).reshape(2, 3) % 4
-    for estimate, says in ((square.T, "differ in shape"), (np.full(6, np.nan), "whole numbers"),
-                           (square + 0.4, "whole numbers"), (-square - 1, "negative class"), ("abc", "integers")):
+    for estimate, says in ((square.T, "differ in shape"), (np.full(6, np.nan), r"classes \(integers\), got nan"),
+                           (square + 0.4, "got 0.4"), (-square - 1, "negative class"), ("abc", "integers")):
         with pytest.raises(fs.InputError, match=says):
             fs.ces(estimate, square)
     with pytest.raises(fs.InputError, match="no plot"):

@@ -697,7 +697,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         try:
             result = mission.fly(model, truth, sensor=sensor, journal=out / "journal.jsonl",
                                  header={"cli": _mission_flags(args), **_grid_header(geofield)}, resume=contents,
-                                 progress=progress)
+                                 progress=progress, overwrite_journal=True)  # the folder's checks came first
         finally:
             progress.close()
         result.summary.update(noise=args.noise, truth_source=args.truth_source)  # what the library cannot know
@@ -903,7 +903,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                           **_grid_header(geofield)}
                 try:
                     result = mission.fly(model, None, sensor=sensor, vehicle=vehicle, journal=out / "journal.jsonl",
-                                         header=header, resume=contents, progress=progress)
+                                         header=header, resume=contents, progress=progress,
+                                         overwrite_journal=True)  # the folder's checks came first
                 finally:
                     progress.close()
         finally:

@@ -19,7 +19,7 @@ from .grid import FieldGrid
 from .mrf import _kernels
 from .mrf.belief_propagation import Posterior
 from .mrf.model import PairwiseMRF
-from .validation import check_integer, check_number
+from .validation import check_integer, check_number, check_whole_numbers
 
 __all__ = [
     "DEFAULT_GAIN_RADIUS_M",
@@ -64,14 +64,7 @@ def utility(marginals: ArrayLike) -> float:
 
 
 def _class_map(values: ArrayLike, name: str) -> NDArray[np.int64]:
-    a = np.asarray(values)
-    if a.dtype == np.bool_ or a.dtype.kind not in "iuf":
-        raise InputError(f"{name} must be a map of classes (integers), got {a.dtype} values")
-    if a.dtype.kind == "f":
-        odd = ~(np.isfinite(a) & (a == np.round(a)))
-        if odd.any():
-            raise InputError(f"{name} must be a map of classes (whole numbers), got {a[odd].flat[0]!r}")
-    return a.astype(np.int64)
+    return check_whole_numbers(values, name, "a map of classes (integers)")
 
 
 def _check_maps(estimate: ArrayLike, truth: ArrayLike, mask: ArrayLike | None):

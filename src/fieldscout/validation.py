@@ -1,4 +1,4 @@
-"""One way to check a scalar argument (and a field's mask), used by every room and by the command line.
+"""One way to check a scalar argument (a field's mask, an array of classes), used by every room and by the CLI.
 
 The ``name`` is what the user typed: the library passes its parameter name, the command line
 its flag (``--budget``), so that the one-line error names what the user can fix. NumPy scalars
@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_bool", "check_integer", "check_mask", "check_number", "check_seed"]
+__all__ = ["check_bool", "check_integer", "check_mask", "check_number", "check_seed", "check_whole_numbers"]
 
 
 def check_number(value: object, name: str, *, minimum: float | None = None, maximum: float | None = None,
@@ -103,3 +103,19 @@ def check_seed(seed: object, name: str = "seed") -> np.random.Generator:
     if seed is not None:
         seed = check_integer(seed, name, minimum=0)
     return np.random.default_rng(seed)
+
+
+def check_whole_numbers(values: object, name: str, what: str = "integers") -> np.ndarray:
+    """``values`` as an int64 array, refusing what a cast would silently change (1.5, NaN, text,
+    booleans); ``what`` says what they are to the user ("integers", "a map of classes")."""
+    try:
+        a = np.asarray(values)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be {what}") from None
+    if a.dtype == np.bool_ or a.dtype.kind not in "iuf":
+        raise InputError(f"{name} must be {what}, got {a.dtype} values")
+    if a.dtype.kind == "f":
+        odd = ~(np.isfinite(a) & (a == np.round(a)))
+        if odd.any():
+            raise InputError(f"{name} must be {what}, got {a[odd].flat[0].item()!r}")
+    return a.astype(np.int64)

@@ -167,12 +167,36 @@ def test_a_bad_header_or_sensor_is_refused_before_the_journal_is_touched(tmp_pat
     for header, says in (({"note": np.float32(1)}, "plain JSON data"), ({"truth": "x"}, "'truth'"),
                          ({"version": 99}, "'version'"), ({"mission": {}}, "journal's own")):
         with pytest.raises(fs.InputError, match=says):
-            mission.fly(model, truth, journal=journal, header=header)
+            mission.fly(model, truth, journal=journal, header=header, overwrite_journal=True)
         assert journal.read_bytes() == kept
     for sensor, says in ((TruthSensor(np.zeros((3, 3), int)), "9 plots, the field 20"), (object(), "no observe"),
                          (NoisySensor.symmetric(truth, 5, 0.1), "sees 5 classes, the model has 4")):
         with pytest.raises(fs.InputError, match=says):
             mission.fly(model, truth, sensor=sensor)
+
+
+def test_a_journal_already_there_is_not_replaced_unless_asked(tmp_path):
+    grid = fs.FieldGrid(4, 5)
+    model = fs.mrf.m1(grid)
+    truth = model.sample(1, seed=1)[0]
+    journal = tmp_path / "j.jsonl"
+    mission = fs.Mission("lattice", budget=60)
+    first = mission.fly(model, truth, journal=journal)
+    kept = journal.read_bytes()
+    with pytest.raises(fs.InputError, match=r"j.jsonl exists already .*resume it.*overwrite_journal=True"):
+        mission.fly(model, truth, journal=journal)
+    with pytest.raises(fs.InputError, match="exists already"):
+        fs.run_mission(truth, model, "random", "paper", 60.0, journal=journal)
+    assert journal.read_bytes() == kept
+    other = tmp_path / "notes.txt"
+    other.write_text("a user's notes\n")
+    with pytest.raises(fs.InputError, match=r"notes\.txt exists already"):
+        mission.fly(model, truth, journal=other)
+    assert other.read_text() == "a user's notes\n"
+    again = mission.fly(model, truth, journal=journal, overwrite_journal=True)
+    assert again.path == first.path and journal.read_bytes() == kept  # same mission, same bits
+    (tmp_path / "empty.jsonl").touch()  # an empty file holds nothing to lose
+    assert mission.fly(model, truth, journal=tmp_path / "empty.jsonl").path == first.path
 
 
 def test_a_truth_marked_minus_one_outside_the_field_flies(tmp_path):

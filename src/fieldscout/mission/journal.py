@@ -19,7 +19,8 @@ from .._io import open_output, read_text
 from ..errors import InputError, JournalMismatchError
 from .observers import ObservationEvent, PlanEvent, PriorEvent
 
-__all__ = ["JOURNAL_VERSION", "Journal", "JournalContents", "JournalWriter", "ReplayedPlansCheck", "read_journal"]
+__all__ = ["JOURNAL_VERSION", "Journal", "JournalContents", "JournalWriter", "ReplayedPlansCheck", "read_journal",
+           "refuse_existing_journal"]
 
 JOURNAL_VERSION = 2
 
@@ -27,8 +28,12 @@ JOURNAL_VERSION = 2
 class Journal:
     """Append records to ``path``; each :meth:`append` is on disk when it returns."""
 
-    def __init__(self, path: str | Path, header: dict[str, Any] | None = None, *, resume: bool = False):
+    def __init__(self, path: str | Path, header: dict[str, Any] | None = None, *, resume: bool = False,
+                 overwrite: bool = False):
+        """``overwrite``: start a new journal even where a file is (see :func:`refuse_existing_journal`)."""
         self.path = Path(path)
+        if not resume and not overwrite:
+            refuse_existing_journal(self.path)
         if resume:
             _truncate_partial_line(self.path)
             self._fh = open_output(self.path, "a")
@@ -53,6 +58,14 @@ class Journal:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def refuse_existing_journal(path: str | Path) -> None:
+    """A new journal does not replace a file that is already there: it may hold a flight's photos."""
+    p = Path(path)
+    if p.exists() and (not p.is_file() or p.stat().st_size):
+        raise InputError(f"{p} exists already (a journal holds a flight's photos): resume it, write another, "
+                         "or pass overwrite_journal=True to start it over")
 
 
 def _truncate_partial_line(path: Path) -> None:

@@ -31,7 +31,14 @@ from ..mrf.model import PairwiseMRF
 from ..quality import ces, eps_per_plot
 from ..strategies import DEFAULT_STRATEGY, Strategy, make_strategy
 from ..validation import check_bool, check_integer, check_number
-from .journal import Journal, JournalContents, JournalWriter, ReplayedPlansCheck, read_journal
+from .journal import (
+    Journal,
+    JournalContents,
+    JournalWriter,
+    ReplayedPlansCheck,
+    read_journal,
+    refuse_existing_journal,
+)
 from .knowledge import Learner, MapKnowledge, PriorLearner, describe_prior
 from .loop import DecisionClock, MissionState, fly
 from .observers import Observers, TraceRecorder
@@ -225,6 +232,7 @@ class Mission:
         observers: Sequence[object] = (),
         progress: Callable[[dict[str, Any]], None] | None = None,
         learner: Learner | None = None,
+        overwrite_journal: bool = False,
     ) -> MissionResult:
         """Fly one mission over ``model``'s field and return the map.
 
@@ -237,7 +245,8 @@ class Mission:
         sensor, vehicle : optional
             Default: a :class:`TruthSensor` over ``truth`` and a :class:`SimulatedUAV`.
         journal : path, optional
-            JSON-lines journal to write (a new one, or appended to when resuming).
+            JSON-lines journal to write (a new one, or appended to when resuming). An existing
+            file there is refused, unless resuming or ``overwrite_journal``.
         header : mapping, optional
             Extra entries for a new journal's header (the command line's settings).
         resume : path, JournalContents or observation records, optional
@@ -252,6 +261,8 @@ class Mission:
         learner : callable, optional
             Re-estimates the prior from the photos before each (re)plan; default a
             :class:`~fieldscout.mission.knowledge.PriorLearner` when the mission learns.
+        overwrite_journal : bool
+            Start ``journal`` afresh even if a file is there (its photos are lost).
         """
         t_true = _check_truth(truth, model)
         cm = self.cost_model
@@ -260,6 +271,8 @@ class Mission:
         contents = _contents(resume)
         if contents is not None and contents.header:
             self._check_resumable(contents.header, model, t_true)
+        if journal is not None and contents is None and not overwrite_journal:
+            refuse_existing_journal(journal)  # before the flight's checks spend any time
         if sensor is None:
             if t_true is None:
                 raise InputError("a simulated mission needs the truth field (or pass a sensor)")
@@ -288,7 +301,7 @@ class Mission:
         writer = None
         if journal is not None:
             jr = Journal(journal, resume=True) if contents is not None else Journal(
-                journal, self.header(model, t_true, header))
+                journal, self.header(model, t_true, header), overwrite=overwrite_journal)
             writer = JournalWriter(jr, contents)
             watchers.insert(1, writer)
         if learner is None and self.learn:
@@ -440,6 +453,7 @@ def run_mission(
     observers: Sequence[object] = (),
     learn: bool = False,
     learner: Learner | None = None,
+    overwrite_journal: bool = False,
 ) -> MissionResult:
     """Fly one mission and return the map: ``Mission(...).fly(model, truth, ...)`` in one call.
 
@@ -455,4 +469,5 @@ def run_mission(
     """
     mission = Mission(strategy, strategy_options or {}, cost_model, budget, seed, launch, sampling_limit, learn)
     return mission.fly(model, truth, sensor=sensor, vehicle=vehicle, journal=journal, header=header,
-                       resume=replay, observers=observers, progress=progress, learner=learner)
+                       resume=replay, observers=observers, progress=progress, learner=learner,
+                       overwrite_journal=overwrite_journal)

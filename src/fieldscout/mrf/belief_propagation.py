@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ConvergenceError, ConvergenceWarning, InputError
 from ..grid import FieldGrid
+from ..validation import check_whole_numbers
 from . import _kernels
 from .model import PairwiseMRF
 
@@ -72,18 +73,11 @@ class BPOptions:
 
 
 def _whole_numbers(values: Any, what: str) -> NDArray[np.int64]:
-    """``values`` as a 1-D int64 array, refusing what a cast would silently change (1.5, NaN, text)."""
-    try:
-        a = np.atleast_1d(np.asarray(values))
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be integers") from None
-    if a.ndim != 1 or a.dtype == np.bool_ or a.dtype.kind not in "iuf":
+    """``values`` as a 1-D int64 array, one per photo."""
+    a = np.atleast_1d(check_whole_numbers(values, what))
+    if a.ndim != 1:
         raise InputError(f"{what} must be integers, one per photo; got {np.asarray(values).tolist()!r}"[:200])
-    if a.dtype.kind == "f":
-        whole = np.isfinite(a) & (a == np.round(a))
-        if not whole.all():
-            raise InputError(f"{what} must be integers, got {a[~whole][0]!r}")
-    return a.astype(np.int64)
+    return a
 
 
 def normalise_observations(
