@@ -113,6 +113,7 @@ def test_class_rule_round_trips_and_reads_well():
     assert ClassRule.from_dict(rule.to_dict()) == rule
     assert rule.labels() == ("0", "1", "2-3", "4+")
     assert ClassRule("quantiles", (0.25, 0.5), 3, lowest=0.0).labels() == ("[0, 0.25)", "[0.25, 0.5)", ">= 0.5")
+    assert ClassRule("thresholds", (-1, 0, 3), 4, lowest=-3.0).labels() == ("-3 to -2", "-1", "0-2", "3+")
     with pytest.raises(InputError, match="malformed"):
         ClassRule.from_dict({"kind": "quantiles"})
 

@@ -1120,6 +1120,10 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                                noise=args.noise, launches=launches, per_field=bool(args.truth))
     n = sum(1 for r in records if r["strategy"] in set(strategies))
     print(f"{n} missions in {time.perf_counter() - t0:.0f} s; wrote {', '.join(p.name for p in written)} to {out}")
+    left_out = sorted({r["strategy"] for r in records} - set(strategies))
+    if left_out:  # an earlier run's missions are kept, only the tables leave them out
+        print(f"campaign: {out / 'results.sqlite'} also holds {', '.join(left_out)}, not in these tables; name them "
+              f"in --strategies to table them too", file=sys.stderr)
     return 0
 
 

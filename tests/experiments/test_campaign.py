@@ -146,9 +146,10 @@ def test_a_refused_rerun_leaves_the_folder_as_it_was(tmp_path):
             "--workers", "1", "--out", "c"]
     assert _cli([*base, "--count", "2", "--seed", "1"], tmp_path).returncode == 0
     before = {p.name: p.read_bytes() for p in (tmp_path / "c").iterdir() if p.is_file()}
-    for other in (["--count", "2", "--seed", "2"], ["--count", "3", "--seed", "1"]):
+    for other, says in ((["--count", "2", "--seed", "2"], "the same counts, other plots"),
+                        (["--count", "3", "--seed", "1"], "m1: 2 fields there, 3 now")):
         out = _cli([*base, *other], tmp_path)
-        assert out.returncode == 2 and "other settings" in out.stderr, out.stderr
+        assert out.returncode == 2 and "other settings" in out.stderr and says in out.stderr, out.stderr
         assert len(out.stderr.strip().splitlines()) == 1
         after = {p.name: p.read_bytes() for p in (tmp_path / "c").iterdir() if p.is_file()}
         assert after["fields-m1.npy"] == before["fields-m1.npy"]
@@ -361,3 +362,13 @@ def test_a_worker_count_below_one_is_refused(tmp_path, workers):
     with pytest.raises(fs.InputError, match="workers"):
         run_campaign(fields, ["lattice"], tmp_path / "c", workers=workers)
     assert not (tmp_path / "c").exists()
+
+
+def test_a_rerun_with_fewer_strategies_says_what_the_tables_leave_out(tmp_path):
+    base = ["--model", "m1", "--rows", "4", "--cols", "5", "--count", "1", "--budget", "40", "--workers", "1",
+            "--out", "c"]
+    assert _cli([*base, "--strategies", "lattice,random"], tmp_path).returncode == 0
+    out = _cli([*base, "--strategies", "lattice"], tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "also holds random, not in these tables" in out.stderr
+    assert "| random |" not in (tmp_path / "c" / "tables.md").read_text()

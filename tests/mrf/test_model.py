@@ -65,3 +65,17 @@ def test_a_mask_of_another_shape_or_values_is_refused():
 def test_the_papers_models_name_a_bad_setting(kwargs, says):
     with pytest.raises(fs.InputError, match=says):
         fs.mrf.m1(fs.FieldGrid(3, 3), **kwargs)
+
+
+def test_bad_arguments_name_themselves():
+    from fieldscout.mrf import bethe_log_evidence, predictive_log_evidence
+
+    with pytest.raises(fs.InputError, match="grid must be a FieldGrid"):
+        fs.mrf.m1(None)
+    model = fs.mrf.m1(fs.FieldGrid(4, 5))
+    for call, says in ((lambda: bethe_log_evidence(model, {0: 1}, gradient="y"), "gradient must be True or False"),
+                       (lambda: bethe_log_evidence(model, {0: 1}, bp_max_iters=0), "bp_max_iters"),
+                       (lambda: predictive_log_evidence(model, {0: 1}, pass_tol=0), "pass_tol must be a number > 0"),
+                       (lambda: model.posterior({0: 1}).observe({3: 1}, local_half=-2), "local_half must be")):
+        with pytest.raises(fs.InputError, match=says):
+            call()

@@ -393,7 +393,16 @@ def _config_difference(previous: Mapping[str, Any], config: Mapping[str, Any]) -
     parts = []
     for k in diff:
         if k == "fields":
-            parts.append("other fields")
+            try:
+                was, now = dict(map(tuple, previous[k]["sets"])), dict(map(tuple, config[k]["sets"]))
+            except (KeyError, TypeError, ValueError):  # a store of an earlier fieldscout
+                parts.append("other fields")
+                continue
+            counts = [f"{name}: {was[name]} fields there, {now[name]} now" for name in sorted(set(was) & set(now))
+                      if was[name] != now[name]]
+            if set(was) != set(now):
+                counts.append(f"field sets {', '.join(sorted(was))} there, {', '.join(sorted(now))} now")
+            parts.append("other fields" + (f": {'; '.join(counts)}" if counts else " (the same counts, other plots)"))
         else:
             parts.append(f"{k} {previous.get(k)!r} there, {config.get(k)!r} now")
     return "; ".join(parts)

@@ -113,7 +113,7 @@ class ClassRule:
         return out
 
     def labels(self) -> tuple[str, ...]:
-        """One short label per class: integer ranges ("0", "2-3", "4+") when the cuts are
+        """One short label per class: integer ranges ("0", "2-3", "-3 to -1", "4+") when the cuts are
         integers, half-open intervals ("[0.25, 0.5)") otherwise."""
         c = self.cuts
         if not c:
@@ -130,7 +130,8 @@ class ClassRule:
             if i == 0 and self.kind == "zero-aware":
                 out.append("0")
             elif integral and lo is not None:
-                out.append(_fmt(lo) if hi - 1 <= lo else f"{_fmt(lo)}-{_fmt(hi - 1)}")
+                dash = "-" if lo >= 0 else " to "  # "-3--1" would read as a subtraction
+                out.append(_fmt(lo) if hi - 1 <= lo else f"{_fmt(lo)}{dash}{_fmt(hi - 1)}")
             elif lo is None or (i == 0 and lo >= hi):
                 out.append(f"< {_fmt(hi)}")
             else:

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ConvergenceError, ConvergenceWarning, InputError
 from ..grid import FieldGrid
-from ..validation import check_whole_numbers
+from ..validation import check_integer, check_whole_numbers
 from . import _kernels
 from .model import PairwiseMRF
 
@@ -251,6 +251,8 @@ class Posterior:
         by less than 1 % beyond about 4 plots (the paper's 12 m), so ``local_half=8`` is close to
         a global rerun at a small fraction of the cost on large fields.
         """
+        if local_half is not None:
+            local_half = check_integer(local_half, "local_half", minimum=0)
         merged = dict(self.observed)
         new_obs = normalise_observations(self.grid, self.model.n_classes, observed)
         clash = [p for p in new_obs if p in merged and merged[p] != new_obs[p]]

@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._threads import map_on_threads
 from ..errors import InputError
 from ..grid import FieldGrid
-from ..validation import check_mask
+from ..validation import check_bool, check_integer, check_mask, check_number
 from . import _fitting_kernels, _kernels
 from .belief_propagation import FALLBACK_DAMPING, normalise_observations
 from .model import PAIR_FORMS, PairForm, PairwiseMRF, pair_feature, parametric
@@ -1241,6 +1241,9 @@ def bethe_log_evidence(
     """
     params = MRFParameters.from_model(model)
     obs, soft = _check_evidence(model.grid, model.n_classes, model.mask, observations, likelihoods)
+    gradient = check_bool(gradient, "gradient")
+    bp_tol = check_number(bp_tol, "bp_tol", minimum=0.0, include_minimum=False)
+    bp_max_iters = check_integer(bp_max_iters, "bp_max_iters", minimum=1)
     layout = _Layout.of(model.grid, model.n_classes, model.mask, params.pair_form)
     theta = np.array([*params.log_unary[1:], params.beta_t, params.beta_o])
     shape = (4, *model.grid.shape, model.n_classes)
@@ -1266,6 +1269,8 @@ def predictive_log_evidence(
     order under exact inference; under BP it keeps the accuracy of the marginals.
     """
     obs, soft = _check_evidence(model.grid, model.n_classes, model.mask, observations, likelihoods)
+    bp_tol = check_number(bp_tol, "bp_tol", minimum=0.0, include_minimum=False)
+    pass_tol = check_number(pass_tol, "pass_tol", minimum=0.0, include_minimum=False)
     k = model.n_classes
     rows, cols = model.grid.shape
     phi = model.unary.reshape(rows, cols, k).copy()

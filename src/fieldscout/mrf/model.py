@@ -85,6 +85,8 @@ class PairwiseMRF:
         mask: NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.grid, FieldGrid):
+            raise InputError(f"grid must be a FieldGrid (e.g. FieldGrid(rows, cols)), got {type(self.grid).__name__}")
         k = self.n_classes
         if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 2:
             raise InputError(f"n_classes must be an integer >= 2, got {k!r}")
