@@ -696,7 +696,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
         progress = _Progress(total, mission.cost_model.budget_unit)  # type: ignore[union-attr]
         try:
             result = mission.fly(model, truth, sensor=sensor, journal=out / "journal.jsonl",
-                                 header={"cli": _mission_flags(args), **_grid_header(geofield)}, resume=contents,
+                                 header=None if contents else {"cli": _mission_flags(args), **_grid_header(geofield)},
+                                 resume=contents,
                                  progress=progress, overwrite_journal=True)  # the folder's checks came first
         finally:
             progress.close()
@@ -899,8 +900,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                          "and likelihood(observed) methods")
                     sensor = CheckedSensor(plugin, model.n_classes, f"the camera --camera {args.camera}")
                 progress = _Progress(total, mission.cost_model.budget_unit)  # type: ignore[union-attr]
-                header = {"cli": _mission_flags(args), "fly": {k: getattr(args, k) for k in fly_keys},
-                          **_grid_header(geofield)}
+                header = None if contents else {  # a resume keeps its own header
+                    "cli": _mission_flags(args), "fly": {k: getattr(args, k) for k in fly_keys},
+                    **_grid_header(geofield)}
                 try:
                     result = mission.fly(model, None, sensor=sensor, vehicle=vehicle, journal=out / "journal.jsonl",
                                          header=header, resume=contents, progress=progress,
