@@ -739,7 +739,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     s = result.summary
     print(json.dumps({k: s[k] for k in ("strategy", "observations", "distance_m", "replans", "ces",
                                         "eps_per_plot", "compute_s", "stop_reason")}))
-    print(f"wrote {', '.join(p.name for p in written)} to {out}")
+    kept = ["journal.jsonl"] + ([] if contents else ["truth.npy"])  # written as the mission flew
+    print(f"wrote {', '.join([*kept, *(p.name for p in written)])} to {out}")
     return 0
 
 
@@ -936,7 +937,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     s = result.summary
     print(json.dumps({k: s[k] for k in ("strategy", "observations", "distance_m", "replans", "compute_s",
                                         "stop_reason")}))
-    print(f"wrote {', '.join(p.name for p in written)} to {out}")
+    print(f"wrote {', '.join(['journal.jsonl', *(p.name for p in written)])} to {out}")  # the journal as it flew
     return 0
 
 

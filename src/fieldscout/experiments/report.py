@@ -336,11 +336,16 @@ def write_report(records: Sequence[dict[str, Any]], out: str | Path, *, strategi
     if any(r["summary"].get("learn") for r in records):
         camera += ", priors re-estimated from the photos in flight"
     n_launch = max((len(f["launch_plots"].split()) for f in frows), default=0)
+    priors_of: dict[tuple[str, int], set[str]] = {}
+    for r in records:  # sampled fields are flown under their own model only, real ones under each
+        priors_of.setdefault((r["field_set"], int(r["field"])), set()).add(r["model"])
+    n_priors = max((len(m) for m in priors_of.values()), default=0)
     md = [f"# Campaign: {', '.join(sets)}; priors {', '.join(m.upper() for m in models)}; {cost_model} cost model, "
           f"{'budgets' if len(blist) > 1 else 'budget'} {', '.join(f'{b:g}' for b in blist)} {unit}; "
           f"launches {launches}{camera}\n",
-          f"{len(records)} missions: {len(frows)} field(s) x {n_launch} launch point(s) (at most) x "
-          f"{len(blist)} budget(s) x {len(strategies)} strategies x {len(models)} prior(s). "
+          f"{len(records)} missions: {len(frows)} field(s) x {n_launch} launch point(s) x "
+          f"{len(blist)} budget(s) x {len(strategies)} strategies x {n_priors} prior(s) per field (launch points "
+          "and priors: at most). "
           + ("Each budget is flown as its own mission. " if len(blist) > 1 else
              "Fixed-budget rows below 100 % are read off the missions' curves. ")
           + "Baselines from each mission's own photos (the classes the camera reported): NN = nearest-neighbour "
