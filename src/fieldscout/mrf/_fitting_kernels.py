@@ -45,8 +45,15 @@ def bethe_terms(phi, log_phi, msgs, feat, log_t, log_o, inside, degree, counts):
         across-row edges. ``log_z`` is ``nan`` when some in-field plot has zero belief mass.
     """
     rows, cols, k = phi.shape
-    psi_t = np.exp(log_t - log_t.max())
-    psi_o = np.exp(log_o - log_o.max())
+    max_t, max_o = log_t.max(), log_o.max()
+    psi_t = np.exp(log_t - max_t)
+    psi_o = np.exp(log_o - max_o)
+    # with every pair allowed, an edge's sum of v (log psi - log v) over its K^2 pair beliefs v is
+    # max log psi + log s - sum of its two marginals times the log cavities: 2K + 1 logarithms
+    # instead of K^2 (the logarithms were most of this kernel's time)
+    no_zero_pair = np.isfinite(max_t) and np.isfinite(max_o) and np.all(psi_t > 0.0) and np.all(psi_o > 0.0)
+    row_sum = np.empty(k)
+    col_sum = np.empty(k)
     counts[:] = 0.0
     log_z = 0.0
     b = np.empty(k)
@@ -99,6 +106,27 @@ def bethe_terms(phi, log_phi, msgs, feat, log_t, log_o, inside, degree, counts):
                 if not s > 0.0:
                     return np.nan, 0.0, 0.0
                 acc = 0.0
+                if no_zero_pair:
+                    row_sum[:] = 0.0
+                    col_sum[:] = 0.0
+                    for x in range(k):
+                        for y in range(k):
+                            v = joint[x, y]
+                            row_sum[x] += v
+                            col_sum[y] += v
+                            acc += v * feat[x, y]
+                    term = np.log(s) + (max_t if side == 0 else max_o)
+                    for x in range(k):
+                        if row_sum[x] > 0.0:
+                            term -= row_sum[x] / s * np.log(cav_a[x])
+                        if col_sum[x] > 0.0:
+                            term -= col_sum[x] / s * np.log(cav_b[x])
+                    log_z += term
+                    if side == 0:
+                        stat_t += acc / s
+                    else:
+                        stat_o += acc / s
+                    continue
                 for x in range(k):
                     for y in range(k):
                         v = joint[x, y] / s
