@@ -638,12 +638,13 @@ def _base(layout: _Layout, u: NDArray) -> NDArray:
 
 
 def _bethe_side(layout: _Layout, u: NDArray, evidence: _Evidence, msgs: NDArray, log_t: NDArray, log_o: NDArray,
-                side: Any, converge: bool = True) -> tuple[float, NDArray]:
+                side: Any, converge: bool = True, sendm: NDArray | None = None) -> tuple[float, NDArray]:
     """Bethe ``log Z`` and class counts at class potentials ``u`` (BP converged in place, unless
-    the messages are known to be within the tolerance already)."""
+    the messages are known to be within the tolerance already); ``sendm``: ``_send(log_t, log_o)``
+    if the caller has it."""
     phi = _base(layout, u) * evidence.factor
     if converge:
-        _converge(phi, msgs, _send(log_t, log_o), side)
+        _converge(phi, msgs, _send(log_t, log_o) if sendm is None else sendm, side)
     counts = np.empty(layout.k)
     value = _fitting_kernels.bethe_terms(phi, u + evidence.log_factor, msgs, layout.feature, log_t, log_o,
                                          layout.inside, layout.degree, counts)[0]
@@ -766,11 +767,12 @@ def _predictive_grid(layout: _Layout, u1: NDArray, evidence: _Evidence, seq: tup
         c0 = _bethe_side(layout, zero, evidence, clamped0[g], log_t, log_o, count, converge=False)[0]
         if fresh_sides:
             aligned0[g], clamped1[g], free1[g] = clamped0[g], clamped0[g], clamped0[g]
-            free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, count)[0]
+            free_log_z[g] = _bethe_side(layout, zero, none, aligned0[g], log_t, log_o, count, sendm=sends[g])[0]
         # the free model with u1 is photo-free (known > 0: previous is set)
         if fresh_sides or u1_changed:
-            free1_log_z[g] = _bethe_side(layout, u1, none, free1[g], log_t, log_o, count)[0]
-        excess = (_bethe_side(layout, u1, evidence, clamped1[g], log_t, log_o, count)[0] - free1_log_z[g]
+            free1_log_z[g] = _bethe_side(layout, u1, none, free1[g], log_t, log_o, count, sendm=sends[g])[0]
+        excess = (_bethe_side(layout, u1, evidence, clamped1[g], log_t, log_o, count, sendm=sends[g])[0]
+                  - free1_log_z[g]
                   - c0 + free_log_z[g])
         learned[g] = loglik[g] + excess
         return count
