@@ -332,10 +332,17 @@ def test_bad_truth_files_are_one_clear_error(tmp_path):
     meta["version"], meta["n_classes"] = 1, 200
     np.savez(tmp_path / "k200.npz", classes=np.zeros((1, 2, 2), np.int8), mask=np.ones((1, 2, 2), bool),
              meta=np.array(json.dumps(meta)))
+    meta["n_classes"] = 1 + len(meta["class_rule"]["cuts"])
+    for name, key, value in (("rule.npz", "class_rule", "abc"), ("prov.npz", "provenance", [1, 2]),
+                             ("wide.npz", "plot_width_m", 1e308)):
+        np.savez(tmp_path / name, classes=np.zeros((1, 2, 2), np.int8), mask=np.ones((1, 2, 2), bool),
+                 meta=np.array(json.dumps({**meta, key: value})))
     cases = {"zero.npy": "empty file", "huge.npy": "claims shape", "short.npy": "truncated",
              "float.npy": "integer classes", "other.npz": "not a fieldscout truth file: no 'classes'",
              "obj.npy": "Python objects", "text.npy": "neither a .npz", "missing.npz": "no such file",
-             "future.npz": "version 99", "k200.npz": "from 2 to 32"}
+             "future.npz": "version 99", "k200.npz": "from 2 to 32",
+             "rule.npz": "class_rule must be a JSON object, got str", "prov.npz": "provenance must be a JSON object",
+             "wide.npz": "plot_width_m must be a positive number of metres, at most 1000"}
     for name, needle in cases.items():
         with pytest.raises(InputError, match=needle):
             load_truth(tmp_path / name)

@@ -59,6 +59,7 @@ def test_within_radius_matches_brute_force():
     ("kwargs", "needle"),
     [({"rows": 0, "cols": 3}, "rows"), ({"rows": 3, "cols": -2}, "cols"),
      ({"rows": 3, "cols": 3, "plot_size_m": 0.0}, "plot_size_m"),
+     ({"rows": 3, "cols": 3, "plot_size_m": 1e308}, "at most 1000"),
      ({"rows": 2.5, "cols": 3}, "rows")],
 )
 def test_bad_sizes_name_the_value(kwargs, needle):

@@ -20,7 +20,7 @@ import numpy as np
 from . import __version__
 from .errors import FieldscoutError, InputError
 from .fields.classes import MAX_CLASSES
-from .grid import FieldGrid
+from .grid import MAX_PLOT_SIDE_M, FieldGrid
 from .mrf import MODELS, PairwiseMRF
 
 __all__ = ["main", "make_parser"]
@@ -69,6 +69,8 @@ _nonneg_int = _number_type(int, 0, what="an integer >= 0")
 _nonneg_float = _number_type(float, 0.0, what="a number >= 0")
 _positive_float = _number_type(float, 0.0, exclusive=True, what="a number > 0")
 _fraction = _number_type(float, 0.0, exclusive=True, maximum=1.0, what="a number in (0, 1]")
+_plot_side = _number_type(float, 0.0, exclusive=True, maximum=MAX_PLOT_SIDE_M,
+                          what=f"metres, a number in (0, {MAX_PLOT_SIDE_M:g}]")
 _error_rate = _number_type(float, 0.0, maximum=0.999999, what="an error rate in [0, 1)")
 _any_float = _number_type(float, what="a finite number")
 
@@ -100,11 +102,11 @@ def _add_model_args(p: argparse.ArgumentParser, *, sources: str = "", several: b
     stored = (" (default: the K stored with a .npz --truth; a .npy truth's largest class + 1, at least 2; else 4)"
               if "--truth" in sources else " (default 4)")
     p.add_argument("--classes", type=_classes, default=None, help=f"abundance classes K{stored}")
-    p.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=None,
+    p.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_plot_side, default=None,
                    metavar="METRES",
                    help="plot side in metres; with --plot-length, the plot's width across the rows (y, from one row "
                    "to the next) (default 3, or the width stored with --truth)")
-    p.add_argument("--plot-length", type=_positive_float, default=None, metavar="METRES",
+    p.add_argument("--plot-length", type=_plot_side, default=None, metavar="METRES",
                    help="rectangular plots: the plot's length along the rows (x, from one column to the next), e.g. "
                    "--plot-width 1.8 --plot-length 15 for 15 m x 1.8 m drill plots (default: --plot-size, square "
                    "plots; or the length stored with --truth)")
@@ -321,8 +323,30 @@ def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
     return np.array(truth.classes)
 
 
+class _SweepProgress:
+    """Gibbs sweeps done, on stderr, for a sample big enough to take a while (every 2 s at most)."""
+
+    def __init__(self, plots: int):
+        import time
+
+        self.quiet = plots < 200_000  # a few hundred sweeps of these take seconds at most
+        self.start = self.last = time.monotonic()
+
+    def __call__(self, done: int, total: int) -> None:
+        import time
+
+        now = time.monotonic()
+        if self.quiet or (now - self.last < 2.0 and done < total):
+            return
+        self.last = now
+        eta = (now - self.start) / done * (total - done)
+        print(f"generate: {done}/{total} Gibbs sweeps, {now - self.start:.0f} s elapsed, ETA {eta:.0f} s",
+              file=sys.stderr, flush=True)
+
+
 def _cmd_generate(args: argparse.Namespace) -> int:
     from ._io import save_npy
+    from .mrf.gibbs import gibbs_sample
 
     _take_shape(args, None, "")
     model = build_model(args)
@@ -334,7 +358,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         raise InputError(f"--out {out}: name it *.npz (the fields with their K and plot size) or *.npy (the bare "
                          "class arrays)")
     _refuse_existing(out, args.force)
-    fields = model.sample(args.count, seed=args.seed, sweeps=args.sweeps)
+    fields = gibbs_sample(model, args.count, seed=args.seed, sweeps=args.sweeps,
+                          progress=_SweepProgress(args.count * model.grid.n_plots))
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".npz":  # K travels with the fields: a sample need not show its top class
         import dataclasses
@@ -1237,10 +1262,10 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--index", type=_nonneg_int, default=0, help="which field (default 0)")
     s.add_argument("--classes", type=_classes, default=None,
                    help="abundance classes K (default: the K stored with the file, else 4)")
-    s.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_positive_float, default=None,
+    s.add_argument("--plot-size", "--plot-width", dest="plot_size", type=_plot_side, default=None,
                    help="plot side in metres; with --plot-length, the width across the rows (default: the size "
                         "stored with the file, else 3)")
-    s.add_argument("--plot-length", type=_positive_float, default=None,
+    s.add_argument("--plot-length", type=_plot_side, default=None,
                    help="plot length along the rows, metres (default: the stored length, else --plot-size)")
     s.add_argument("--out", type=_out_path, default="field.png", help="output PNG (default field.png)")
     s.set_defaults(func=_cmd_show)
@@ -1379,8 +1404,8 @@ def make_parser() -> argparse.ArgumentParser:
     t.add_argument("--rule", choices=[r for r in RULES if r != "thresholds"], default="auto",
                    help="without --thresholds: auto (zero-aware when more than 1/K of the values are zero, "
                    "else quantiles), quantiles or zero-aware (default auto)")
-    t.add_argument("--plot-width", type=float, default=None, help="plot extent across the rows, metres (stored)")
-    t.add_argument("--plot-length", type=float, default=None, help="plot extent along the rows, metres (stored)")
+    t.add_argument("--plot-width", type=_plot_side, default=None, help="plot extent across the rows, metres (stored)")
+    t.add_argument("--plot-length", type=_plot_side, default=None, help="plot extent along the rows, metres (stored)")
     t.add_argument("--source", default=None, help="where the data come from, stored with the field (default: path)")
     t.add_argument("--out", type=_out_path, default="field.npz", help="output .npz (default field.npz)")
     t.add_argument("--force", action="store_true", help="replace --out if it exists")

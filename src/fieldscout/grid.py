@@ -27,15 +27,21 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
 
-__all__ = ["FieldGrid", "Metric"]
+__all__ = ["MAX_PLOT_SIDE_M", "FieldGrid", "Metric"]
 
 Metric = Literal["manhattan", "euclidean"]
 
 
+#: The largest plot side accepted, in metres: a plot is what one photo classifies (field trials
+#: use 1-15 m), and sides far beyond it overflow the distances' squares.
+MAX_PLOT_SIDE_M = 1000.0
+
+
 def _size(value: object, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating) \
-            or not np.isfinite(value) or value <= 0:
-        raise InputError(f"FieldGrid {name} must be a positive number, got {value!r}")
+            or not np.isfinite(value) or not 0 < value <= MAX_PLOT_SIDE_M:
+        raise InputError(f"FieldGrid {name} must be a positive number of metres, at most {MAX_PLOT_SIDE_M:g}; "
+                         f"got {value!r}")
     return float(value)
 
 if TYPE_CHECKING:

@@ -14,6 +14,9 @@ def test_sample_shape_dtype_and_seed(paper_grid):
     assert a.shape == (3, 17, 25) and a.dtype == np.int8
     assert np.array_equal(a, b) and not np.array_equal(a, c)
     assert a.min() >= 0 and a.max() <= 3
+    seen = []
+    watched = fs.mrf.gibbs.gibbs_sample(m, 3, seed=5, sweeps=20, progress=lambda done, total: seen.append(done))
+    assert np.array_equal(watched, a) and seen == list(range(1, 21))
 
 
 @pytest.mark.parametrize("fixture", ["m1_fields", "m2_fields"])

@@ -157,7 +157,7 @@ class ClassRule:
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, InputError):
                 raise
-            raise InputError(f"malformed class rule {dict(record)!r}") from None
+            raise InputError(f"malformed class rule {record!r}"[:200]) from None
 
 
 def _quantile_cuts(v: NDArray[np.float64], n: int, what: str) -> list[float]:

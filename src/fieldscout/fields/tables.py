@@ -92,7 +92,10 @@ def _split(lines: list[str], delimiter: str) -> Iterable[list[str]]:
 
 
 def _shape_of(lines: list[str], delimiter: str) -> tuple[int, set[int]]:
-    counts = [len(f) for f in _split(lines, delimiter)]
+    try:
+        counts = [len(f) for f in _split(lines, delimiter)]
+    except csv.Error:  # e.g. an entry beyond the csv module's field limit: no table with this delimiter
+        return 0, set()
     return counts[0], set(counts[1:])
 
 

@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
+from ..grid import MAX_PLOT_SIDE_M
 from .classes import MAX_CLASSES, UNKNOWN, ClassRule, check_classes
 
 __all__ = ["FORMAT", "MAX_CELLS", "MAX_PLOTS", "TruthFields", "load_truth", "save_truth", "truth_from_classes"]
@@ -58,8 +59,8 @@ def _positive_or_none(x: object, name: str) -> float | None:
     if x is None:
         return None
     if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating) or not (
-            math.isfinite(x) and x > 0):
-        raise InputError(f"{name} must be a positive number of metres, got {x!r}")
+            math.isfinite(x) and 0 < x <= MAX_PLOT_SIDE_M):
+        raise InputError(f"{name} must be a positive number of metres, at most {MAX_PLOT_SIDE_M:g}; got {x!r}")
     return float(x)
 
 
@@ -315,9 +316,13 @@ def _from_npz(p: Path, n_classes: int | None) -> TruthFields:
         raise InputError(f"{p}: 'values' must be float64, got {arrays['values'].dtype}")
     try:
         stored = check_classes(meta.get("n_classes"), "the stored class count")
-        rule = ClassRule.from_dict(meta.get("class_rule") or {})
+        record, provenance = meta.get("class_rule") or {}, meta.get("provenance") or {}
+        for name, value in (("class_rule", record), ("provenance", provenance)):
+            if not isinstance(value, Mapping):
+                raise InputError(f"'meta' {name} must be a JSON object, got {type(value).__name__} {value!r}"[:200])
+        rule = ClassRule.from_dict(record)
         truth = TruthFields(classes, mask, stored, rule, meta.get("plot_width_m"), meta.get("plot_length_m"),
-                            str(meta.get("source", "")), arrays.get("values"), dict(meta.get("provenance") or {}))
+                            str(meta.get("source", "")), arrays.get("values"), dict(provenance))
     except InputError as exc:
         raise InputError(f"{p}: {exc}") from None
     if n_classes is not None and n_classes != stored:

@@ -6,6 +6,8 @@ so each half-sweep redraws half the field at once, for all fields in the batch t
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -50,11 +52,14 @@ def gibbs_sample(
     count: int = 1,
     seed: int | np.random.Generator | None = 0,
     sweeps: int | None = None,
+    *,
+    progress: Callable[[int, int], None] | None = None,
 ) -> NDArray[np.int8]:
     """Draw ``count`` independent fields, shape ``(count, rows, cols)``, dtype int8.
 
     Each field starts uniformly at random and runs ``sweeps`` full checkerboard sweeps
     (default :data:`DEFAULT_SWEEPS`); the last state is returned. Same seed, same fields.
+    ``progress(done, sweeps)`` is called after each sweep (the fields do not depend on it).
     """
     if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 1:
         raise InputError(f"count must be a positive integer, got {count!r}")
@@ -75,11 +80,13 @@ def gibbs_sample(
     inside = np.array(model.mask.reshape(rows, cols), dtype=np.bool_, order="C")
     along = np.array(model.log_along, dtype=np.float64, order="C")
     across = np.array(model.log_across, dtype=np.float64, order="C")
-    for _ in range(int(sweeps)):
+    for done in range(int(sweeps)):
         for half in plots:
             # Gumbel-max draws a class with probability softmax(logits)
             g = rng.gumbel(size=(x.shape[0], half.size, model.n_classes))
             _redraw(x, half, unary, along, across, inside, g)
+        if progress is not None:
+            progress(done + 1, int(sweeps))
     x[:, ~model.mask.reshape(rows, cols)] = 0  # outside the field: no weeds to speak of
     return x.astype(np.int8)
 
