@@ -870,7 +870,11 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                           learn=bool(args.learn))
     sensor: Sensor | None = None
     if kind == "sim":
-        index = int(args.camera.partition("#")[2] or 0)
+        number = args.camera.partition("#")[2] or "0"
+        if not number.isdigit():
+            raise InputError(f"--camera {args.camera}: after '#' comes the field's number in the file (0, 1, ...), "
+                             f"got {number!r}")
+        index = int(number)
         fields = load_fields(camera, args.classes)
         if not 0 <= index < len(fields):
             raise InputError(f"--camera {args.camera}: no field {index} (the file holds {len(fields)})")
@@ -1121,9 +1125,13 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         if args.rows * args.cols > MAX_PLOTS:
             raise InputError(f"a {args.rows} x {args.cols} field has {args.rows * args.cols:,} plots; fieldscout "
                              f"plans over at most {MAX_PLOTS:,}")
+        count = 150 if args.count is None else args.count
+        if count * args.rows * args.cols > 50 * MAX_PLOTS:
+            raise InputError(f"--count {count} fields of {args.rows * args.cols:,} plots is more than fieldscout "
+                             f"samples at once ({50 * MAX_PLOTS:,} plots per model)")
         for i, m in enumerate(models):
             model = MODELS[m](FieldGrid(args.rows, args.cols, *_plot_sizes(args)), n_classes=classes)
-            fields[m] = model.sample(150 if args.count is None else args.count,
+            fields[m] = model.sample(count,
                                      seed=args.seed + 7919 * i).astype(np.int64)
         priors = None
     out = Path(args.out)

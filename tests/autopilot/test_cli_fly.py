@@ -124,6 +124,7 @@ def test_bad_fly_flags_are_one_line_exit_2(folder):
          "inav"),
         ("fly", "--connect", "bogus:xx", "--field", "f.geojson", "--camera", "sim:truth.npy"),  # pymavlink's parse
         ("fly", "--connect", "udp:999.1.1.1:14550", "--field", "f.geojson", "--camera", "sim:truth.npy"),
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "sim:truth.npy#abc"),
         ("mission", "--fence-margin", "-1"),
         ("mission", "--return", "hover"),
     ]

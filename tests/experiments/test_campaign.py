@@ -372,3 +372,14 @@ def test_a_rerun_with_fewer_strategies_says_what_the_tables_leave_out(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "also holds random, not in these tables" in out.stderr
     assert "| random |" not in (tmp_path / "c" / "tables.md").read_text()
+
+
+def test_a_store_that_cannot_be_opened_and_too_many_workers_are_one_line(tmp_path, tiny_fields):
+    (tmp_path / "c" / "results.sqlite").mkdir(parents=True)  # a folder where the store goes
+    with pytest.raises(fs.InputError, match="cannot open the campaign store"):
+        run_campaign({"m1": tiny_fields["m1"][:1]}, ["lattice"], tmp_path / "c", budget=60.0, workers=1)
+    with pytest.raises(fs.InputError, match=r"workers must be an integer in \[1, 256\]"):
+        run_campaign({"m1": tiny_fields["m1"][:1]}, ["lattice"], tmp_path / "d", budget=60.0, workers=100_000)
+    out = _cli(["--rows", "4", "--cols", "5", "--count", "99999999999999", "--strategies", "lattice", "--out", "e"],
+               tmp_path)
+    assert out.returncode == 2 and "more than fieldscout samples at once" in out.stderr, out.stderr

@@ -414,6 +414,10 @@ def _refuse_links(out: Path, names: Sequence[str]) -> None:
             raise InputError(f"{out / name} is a symbolic link; fieldscout does not write through links")
 
 
+#: The most worker processes a campaign starts: each holds its own interpreter, numba and NumPy
+#: (a few hundred MB); far more than the cores only thrashes the machine.
+MAX_WORKERS = 256
+
 #: What a campaign writes in its folder: the store, and the report (:func:`write_report`); a
 #: planted symbolic link among them is refused before anything is flown or written.
 STORE_FILES = ("results.sqlite", "results.sqlite-wal", "results.sqlite-shm", "results.sqlite-journal")
@@ -514,7 +518,7 @@ def run_campaign(
     launches = parse_launches(launches)
     seed = check_integer(seed, "seed", minimum=0)
     if workers is not None:  # 0 would have meant "every core"
-        workers = check_integer(workers, "workers", minimum=1)
+        workers = check_integer(workers, "workers", minimum=1, maximum=MAX_WORKERS)
     sizes = field_plot_sizes(flist, plot_size, plot_length)
     plot_size = 3.0 if plot_size is None else check_number(plot_size, "plot_size", minimum=0.0, include_minimum=False)
     sampling_limit = check_number(sampling_limit, "sampling_limit", minimum=0.0, maximum=1.0,

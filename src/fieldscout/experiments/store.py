@@ -53,7 +53,10 @@ class ResultStore:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(self.path, timeout=30)
+        try:
+            self._db = sqlite3.connect(self.path, timeout=30)
+        except sqlite3.Error as exc:  # a folder of that name, no permission, a full disk
+            raise InputError(f"{self.path}: cannot open the campaign store ({exc})") from None
         try:
             cols = {row[1] for row in self._db.execute("PRAGMA table_info(missions)")}
             if cols and not {"field_set", "launch", "budget"} <= cols:
