@@ -58,7 +58,17 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         ("generate", "--out", "ok.npy"),  # exists: maybe the only copy of a survey; --force replaces it
         ("show", "ok.npy", "--out", "notes.txt"),  # the picture is a PNG
         ("generate", "--count", "x"),  # argparse's own errors read as the commands' do
+        ("generate", "--sweeps", "99999999999"),  # would run for days without a word
+        ("show", "ok.npy", "--out", "mine.png"),  # a file of the user's that is no picture
+        ("show", ""),
+        ("mission", "--rows", "4", "--cols", "5", "--index", "3"),  # --index without --truth
+        ("mission", "--rows", "4", "--cols", "5", "--strategy", "replanning(n_goals=3)", "--n-goals", "4"),
+        ("mission", "--rows", "4", "--cols", "5", "--beta", "1e23"),
+        ("mission", "--rows", "4", "--cols", "5", "--plot-size", "1e308"),
+        ("mission", "--truth", ""),
+        ("campaign", "--rows", "4", "--cols", "5", "--count", "1", "--scheduler", ""),
     ]
+    (tmp_path / "mine.png").write_text("my notes")
     (tmp_path / "junk.npy").write_text("not numpy")
     cases.append(("show", "junk.npy"))
     for args in cases:
@@ -68,6 +78,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         assert len(lines) == 1 and lines[0].startswith("fieldscout: error: "), (args, out.stderr)
         assert "Traceback" not in out.stderr
     assert np.load(tmp_path / "ok.npy").shape == (2, 3, 3) and not (tmp_path / "notes.txt").exists()
+    assert (tmp_path / "mine.png").read_text() == "my notes" and not (tmp_path / "fieldscout-out").exists()
     assert run_cli("generate", "--count", "1", "--rows", "3", "--cols", "3", "--out", "ok.npy", "--force",
                    cwd=tmp_path).returncode == 0
 

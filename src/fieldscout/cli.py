@@ -75,6 +75,14 @@ _error_rate = _number_type(float, 0.0, maximum=0.999999, what="an error rate in 
 _any_float = _number_type(float, what="a finite number")
 
 
+def _not_a_png(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(8) != b"\x89PNG\r\n\x1a\n"
+    except OSError:
+        return True
+
+
 def _refuse_existing(out: Path, force: bool) -> None:
     """A truth file already there may be the only copy of a real field's survey: not replaced
     without ``--force``."""
@@ -86,6 +94,13 @@ def _out_path(text: str) -> str:
     """argparse type of ``--out``: a name, not an empty string (that would be the current folder)."""
     if not text.strip():
         raise argparse.ArgumentTypeError("expected a file or folder name, got an empty one")
+    return text
+
+
+def _text(text: str) -> str:
+    """argparse type of a path, address or list: not an empty string (which would mean nothing)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a value, got an empty one")
     return text
 
 
@@ -144,12 +159,14 @@ def _add_prior_args(p: argparse.ArgumentParser) -> None:
                    help="re-estimate the prior's class frequencies and couplings from the photos at every (re)plan "
                         "(default: on for real fields and survey tables (--truth, --field), off for fields sampled "
                         "from the prior itself)")
-    p.add_argument("--prior", metavar="MAP",
+    p.add_argument("--prior", type=_text, metavar="MAP",
                    help="start from the prior fitted to a full map of this field (last season's survey: a truth "
                         ".npz/.npy of the same grid)")
-    p.add_argument("--beta", type=_positive_float, default=None, help="m1: the coupling (default 2)")
-    p.add_argument("--beta-t", type=_positive_float, default=None, help="m2: coupling along rows (default 4)")
-    p.add_argument("--beta-o", type=_positive_float, default=None, help="m2: coupling across rows (default 1)")
+    # above ~2 (K = 4) the fields already order into one class; 50 is far beyond any field's
+    coupling = _number_type(float, 0.0, exclusive=True, maximum=50.0, what="a coupling in (0, 50]")
+    p.add_argument("--beta", type=coupling, default=None, help="m1: the coupling (default 2)")
+    p.add_argument("--beta-t", type=coupling, default=None, help="m2: coupling along rows (default 4)")
+    p.add_argument("--beta-o", type=coupling, default=None, help="m2: coupling across rows (default 1)")
 
 
 #: The replanning strategy's own flags (argparse keys) and their defaults.
@@ -326,10 +343,10 @@ def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
 class _SweepProgress:
     """Gibbs sweeps done, on stderr, for a sample big enough to take a while (every 2 s at most)."""
 
-    def __init__(self, plots: int):
+    def __init__(self, updates: int):
         import time
 
-        self.quiet = plots < 200_000  # a few hundred sweeps of these take seconds at most
+        self.quiet = updates < 40_000_000  # plot updates: a few seconds at most
         self.start = self.last = time.monotonic()
 
     def __call__(self, done: int, total: int) -> None:
@@ -359,7 +376,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
                          "class arrays)")
     _refuse_existing(out, args.force)
     fields = gibbs_sample(model, args.count, seed=args.seed, sweeps=args.sweeps,
-                          progress=_SweepProgress(args.count * model.grid.n_plots))
+                          progress=_SweepProgress(args.count * model.grid.n_plots * (args.sweeps or 200)))
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".npz":  # K travels with the fields: a sample need not show its top class
         import dataclasses
@@ -391,6 +408,9 @@ def _cmd_show(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise InputError(f"--out {out}: the picture is a PNG; name it *.png")
+    if out.is_dir() or (out.exists() and not args.force and _not_a_png(out)):  # a picture replaces a picture
+        raise InputError(f"--out {out} exists and is not a PNG picture: choose another name, or pass --force "
+                         "to replace it")
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_class_map(field, grid, args.classes, out, title=f"{Path(args.fields).name} [{args.index}]", mask=mask)
     print(f"wrote {out}")
@@ -514,13 +534,17 @@ def _refuse_unused_flags(args: argparse.Namespace, *, field_flags: bool) -> None
     """A flag the mission would not use is an error, not a silent no-op."""
     from .strategies import parse_strategy_spec
 
-    name = parse_strategy_spec(args.strategy)[0]
-    if name != "replanning":
-        given = [f"--{key.replace('_', '-')}" for key, default in _REPLANNING_FLAGS.items()
-                 if getattr(args, key) != default]
-        if given:
-            raise InputError(f"{', '.join(given)} set the replanning strategy, which {name} does not use "
-                             f"(its own settings go in --strategy \"{name}(key=value)\")")
+    name, options = parse_strategy_spec(args.strategy)
+    given = [key for key, default in _REPLANNING_FLAGS.items() if getattr(args, key) != default]
+    if name != "replanning" and given:
+        raise InputError(f"{', '.join('--' + key.replace('_', '-') for key in given)} set the replanning strategy, "
+                         f"which {name} does not use (its own settings go in --strategy \"{name}(key=value)\")")
+    both = [key for key in given if key in options]
+    if both:  # the spec would win without a word
+        raise InputError(f"--{both[0].replace('_', '-')} and --strategy \"{args.strategy}\" both set {both[0]}; "
+                         "give it once")
+    if getattr(args, "index", 0) and getattr(args, "truth", None) is None:
+        raise InputError(f"--index {args.index} picks a field of --truth FILE; give --truth, or leave --index out")
     if field_flags and not getattr(args, "field", None):
         typed = getattr(args, "given", {})
         given = [flag for flag, value in (("--autopilot", args.autopilot), ("--home-alt", args.home_alt),
@@ -583,6 +607,17 @@ MISSION_OUTPUTS = ("journal.jsonl", "truth.npy", "summary.json", "trace.csv", "t
                    "uncertainty.png", "path.png", "map.tif", "map.tif.aux.xml", "map_prob.tif", "map_northup.tif",
                    "map_northup.tif.aux.xml", "map_prob_northup.tif", "map.geojson", "mission.plan",
                    "mission.waypoints")
+
+
+def _start_over(out: Path) -> None:
+    """A new mission replaces the one in ``out``: called only once every check has passed, right
+    before it flies, so that a refused run (a bad flag, a link that does not open) loses nothing;
+    the summary goes first (without it the folder reads as unfinished), then the old pictures and
+    maps, so that no file of the old mission is left beside the new one's."""
+    (out / "summary.json").unlink(missing_ok=True)
+    for name in MISSION_OUTPUTS:
+        if name not in ("journal.jsonl", "truth.npy"):  # rewritten as the new mission starts
+            (out / name).unlink(missing_ok=True)
 
 
 def _refuse_links(out: Path, names: Sequence[str]) -> None:
@@ -716,7 +751,7 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     _refuse_links(out, MISSION_OUTPUTS)
     with FolderLock(out, "mission folder"):
         if contents is None:
-            (out / "summary.json").unlink(missing_ok=True)
+            _start_over(out)
             save_npy(out / "truth.npy", truth.astype(np.int8))
         progress = _Progress(total, mission.cost_model.budget_unit)  # type: ignore[union-attr]
         try:
@@ -796,9 +831,11 @@ def _cmd_fly(args: argparse.Namespace) -> int:
             return "sim", spec[4:], opts
         if ":" in spec:
             module, _, name = spec.partition(":")
+            if not module.strip() or module.startswith(".") or not name.strip():
+                raise InputError(f"--camera {spec!r}: give package.module:Class (an absolute module and a name)")
             try:
                 factory = getattr(importlib.import_module(module), name)
-            except (ImportError, AttributeError) as exc:
+            except (ImportError, AttributeError, ValueError, TypeError) as exc:
                 raise InputError(f"--camera {spec}: cannot load {name!r} from {module!r} ({exc})") from None
             return "plugin", factory, opts
         found = [ep for ep in metadata.entry_points(group="fieldscout.cameras") if ep.name == spec]
@@ -835,6 +872,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
             setattr(args, key, saved.get(key, getattr(args, key)))
     else:
         _refuse_unused_flags(args, field_flags=False)
+        if args.min_battery >= args.takeoff_battery:  # it would be sent home on its first leg
+            raise InputError(f"--min-battery {args.min_battery:g} % must be below --takeoff-battery "
+                             f"{args.takeoff_battery:g} %")
         out = Path(args.out)
         for flag, value in (("--field", args.field), ("--camera", args.camera)):
             if not value:
@@ -893,8 +933,6 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     link = args.connect
     emulator = None
     with FolderLock(out, "mission folder"):
-        if contents is None:
-            (out / "summary.json").unlink(missing_ok=True)
         if link == "emulator" or link.startswith("emulator:"):
             from .autopilot.emulator import Emulator, free_udp_port
 
@@ -933,6 +971,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                 header = None if contents else {  # a resume keeps its own header
                     "cli": _mission_flags(args), "fly": {k: getattr(args, k) for k in fly_keys},
                     **_grid_header(geofield)}
+                if contents is None:  # the link is up, the camera started: the old flight gives way
+                    _start_over(out)
                 try:
                     result = mission.fly(model, None, sensor=sensor, vehicle=vehicle, journal=out / "journal.jsonl",
                                          header=header, resume=contents, progress=progress,
@@ -985,14 +1025,18 @@ def _add_autopilot_args(p: argparse.ArgumentParser, live: bool = False) -> None:
     g.add_argument("--autopilot", choices=list(AUTOPILOTS), default=None,
                    help="the vehicle's firmware (default: its HEARTBEAT)" if live
                    else "firmware the mission files are for (default ardupilot-copter)")
-    g.add_argument("--home-alt", type=_any_float, default=None, metavar="M",
+    g.add_argument("--home-alt", type=_number_type(float, -500.0, maximum=9000.0, what="metres above sea level, "
+                                                  "-500..9000"), default=None, metavar="M",
                    help="ground altitude of the launch point above mean sea level, m (fly: the vehicle's "
                    "HOME_POSITION; this only places the built-in emulator)" if live
                    else "ground altitude of the launch point above mean sea level, m (default: 0, with a "
                    "warning)")
-    g.add_argument("--altitude", type=_positive_float, default=20.0, metavar="M",
+    g.add_argument("--altitude", type=_number_type(float, 0.0, exclusive=True, maximum=1000.0,
+                                                  what="metres above home, a number in (0, 1000]"),
+                   default=20.0, metavar="M",
                    help="survey altitude above home, m (default 20)")
-    g.add_argument("--hold", type=_nonneg_float, default=4.0, metavar="S", help="hold over each plot, s (default 4)")
+    g.add_argument("--hold", type=_number_type(float, 0.0, maximum=600.0, what="seconds, 0..600"), default=4.0,
+                   metavar="S", help="hold over each plot, s (default 4)")
     g.add_argument("--camera-action", choices=list(CAMERA_ACTIONS), default="auto",
                    help="camera trigger after each hold (default auto: the autopilot's own)")
     g.add_argument("--return", dest="return_mode", choices=list(RETURN_MODES), default="rtl",
@@ -1000,7 +1044,8 @@ def _add_autopilot_args(p: argparse.ArgumentParser, live: bool = False) -> None:
     g.add_argument("--fence", choices=["hull", "boundary", "none"], default="hull",
                    help="geofence: hull of the field and home widened by --fence-margin, the boundary, or none "
                    "(default hull)")
-    g.add_argument("--fence-margin", type=_nonneg_float, default=10.0, metavar="M", help="fence margin, m (default 10)")
+    g.add_argument("--fence-margin", type=_number_type(float, 0.0, maximum=10_000.0, what="metres, 0..10000"),
+                   default=10.0, metavar="M", help="fence margin, m (default 10)")
     g.add_argument("--layer", default=None, metavar="NAME", help="the boundary file's layer (default: the first "
                    "with a polygon)")
     g.add_argument("--crs", default=None, metavar="EPSG:XXXX", help="the boundary's CRS, overriding the file's")
@@ -1257,7 +1302,8 @@ def make_parser() -> argparse.ArgumentParser:
     _add_model_args(g)
     g.add_argument("--count", type=_positive_int, default=10, help="number of fields (default 10)")
     g.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
-    g.add_argument("--sweeps", type=_positive_int, default=None,
+    g.add_argument("--sweeps", type=_number_type(int, 1, maximum=1_000_000, what="a number of sweeps, 1..1000000"),
+                   default=None,
                    help="Gibbs sweeps from a uniformly random start (default 200)")
     g.add_argument("--out", type=_out_path, default="fields.npz",
                    help="output: a truth .npz that stores K and the plot size (default fields.npz), or a .npy of "
@@ -1266,7 +1312,7 @@ def make_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=_cmd_generate)
 
     s = sub.add_parser("show", help="draw one field of a truth file (.npz, or a .npy of fields) as a PNG")
-    s.add_argument("fields", help="truth .npz (import-table) or .npy of fields, shape (count, rows, cols)")
+    s.add_argument("fields", type=_text, help="truth .npz (import-table) or .npy of fields, shape (count, rows, cols)")
     s.add_argument("--index", type=_nonneg_int, default=0, help="which field (default 0)")
     s.add_argument("--classes", type=_classes, default=None,
                    help="abundance classes K (default: the K stored with the file, else 4)")
@@ -1276,6 +1322,7 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot-length", type=_plot_side, default=None,
                    help="plot length along the rows, metres (default: the stored length, else --plot-size)")
     s.add_argument("--out", type=_out_path, default="field.png", help="output PNG (default field.png)")
+    s.add_argument("--force", action="store_true", help="replace --out even if it is not a PNG")
     s.set_defaults(func=_cmd_show)
 
     from .costs import COST_MODELS
@@ -1284,16 +1331,16 @@ def make_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("mission", help="fly a (simulated) field and map it (default: the paper's setting)")
     _add_model_args(m, sources="--truth or --field")
     _add_prior_args(m)
-    m.add_argument("--truth", help="truth field to fly over: a .npz (import-table) or a .npy of fields (default: "
-                   "sample one from the model)")
+    m.add_argument("--truth", type=_text, help="truth field to fly over: a .npz (import-table) or a .npy of "
+                   "fields (default: sample one from the model)")
     m.add_argument("--index", type=_nonneg_int, default=0, help="which field of --truth (default 0)")
     _add_flight_args(m, cost_help=_COST_MODEL_HELP)
     m.add_argument("--launch", metavar="ROW,COL", default=None, help=_LAUNCH_HELP)
     m.add_argument("--noise", type=_error_rate, default=0.0,
                    help="camera error rate: a wrong (adjacent) class with this probability (default 0)")
     m.add_argument("--out", type=_out_path, default="fieldscout-out", help="output folder (default ./fieldscout-out)")
-    m.add_argument("--field", help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf): fly a real "
-                   "field's grid; also writes "
+    m.add_argument("--field", type=_text, help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf): "
+                   "fly a real field's grid; also writes "
                    "map.tif, map.geojson, mission.plan and mission.waypoints")
     m.add_argument("--bearing", type=_any_float, default=None,
                    help="with --field: tillage direction, degrees clockwise from true north (default: the longest "
@@ -1315,11 +1362,11 @@ def make_parser() -> argparse.ArgumentParser:
     f.add_argument("--connect", required=True, metavar="LINK",
                    help="pymavlink link: udp:127.0.0.1:14550 (listen), tcp:HOST:PORT, /dev/ttyACM0, or "
                    "emulator[:ardupilot-copter|px4] for the built-in emulator")
-    f.add_argument("--field", help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf); needed unless "
-                   "--resume")
+    f.add_argument("--field", type=_text, help="field boundary (GeoJSON, KML, .shp, GeoPackage, FlatGeobuf); "
+                   "needed unless --resume")
     f.add_argument("--bearing", type=_any_float, default=None,
                    help="tillage direction, degrees clockwise from true north (default: the longest edge)")
-    f.add_argument("--camera", metavar="SPEC",
+    f.add_argument("--camera", type=_text, metavar="SPEC",
                    help="the classifier (needed unless --resume): package.module:Class, a name of the "
                    "fieldscout.cameras entry points, or "
                    "sim:TRUTH.npy[#INDEX] to read the classes from a truth file (trying it out)")
@@ -1337,7 +1384,8 @@ def make_parser() -> argparse.ArgumentParser:
                    default=30.0, help="battery below which the vehicle is sent home, %% (default 30)")
     f.add_argument("--link-timeout", type=_positive_float, default=5.0,
                    help="silence after which the link counts as lost, s (default 5)")
-    f.add_argument("--system-id", type=_positive_int, default=None,
+    f.add_argument("--system-id", type=_number_type(int, 1, maximum=255, what="a MAVLink system id, 1..255"),
+                   default=None,
                    help="the autopilot's MAVLink system id (default: the first autopilot heard)")
     f.add_argument("--out", type=_out_path, default="fieldscout-fly", help="output folder (default ./fieldscout-fly)")
     f.add_argument("--resume", metavar="DIR", help="resume the interrupted flight journaled in DIR")
@@ -1377,7 +1425,7 @@ def make_parser() -> argparse.ArgumentParser:
                    "fields sampled from the prior)")
     c.add_argument("--workers", type=_positive_int, default=None,
                    help="Dask worker processes (default: one per core; 1 = in this process)")
-    c.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    c.add_argument("--scheduler", type=_text, default=None, help="address of an existing Dask scheduler")
     c.add_argument("--out", type=_out_path, default="fieldscout-campaign",
                    help="output folder (default ./fieldscout-campaign)")
     c.set_defaults(func=_cmd_campaign)
@@ -1408,7 +1456,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="another entry meaning 'not surveyed' (always: NA, empty, '.', '*', NaN, N/A)")
     t.add_argument("--classes", type=_classes, default=None,
                    help=f"abundance classes K, 2..{MAX_CLASSES} (default 4; --builtin: its documented rule)")
-    t.add_argument("--thresholds", default=None, help="K-1 ascending cut points, comma-separated")
+    t.add_argument("--thresholds", type=_text, default=None, help="K-1 ascending cut points, comma-separated")
     t.add_argument("--rule", choices=[r for r in RULES if r != "thresholds"], default="auto",
                    help="without --thresholds: auto (zero-aware when more than 1/K of the values are zero, "
                    "else quantiles), quantiles or zero-aware (default auto)")

@@ -125,6 +125,17 @@ def test_bad_fly_flags_are_one_line_exit_2(folder):
         ("fly", "--connect", "bogus:xx", "--field", "f.geojson", "--camera", "sim:truth.npy"),  # pymavlink's parse
         ("fly", "--connect", "udp:999.1.1.1:14550", "--field", "f.geojson", "--camera", "sim:truth.npy"),
         ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "sim:truth.npy#abc"),
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", ".x:Y"),
+        ("fly", "--connect", "f.geojson", "--field", "f.geojson", "--camera", "sim:truth.npy"),  # a file, no device
+        ("fly", "--connect", "udpin:0.0.0.0:99999", "--field", "f.geojson", "--camera", "sim:truth.npy"),
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "sim:truth.npy", "--hold",
+         "1e308"),
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "sim:truth.npy", "--system-id",
+         "256"),
+        ("fly", "--connect", "udp:127.0.0.1:9", "--field", "f.geojson", "--camera", "sim:truth.npy",
+         "--min-battery", "90", "--takeoff-battery", "10"),
+        ("mission", "--field", "f.geojson", "--fence-margin", "1e308"),
+        ("mission", "--field", "f.geojson", "--altitude", "1e308"),
         ("mission", "--fence-margin", "-1"),
         ("mission", "--return", "hover"),
     ]
@@ -214,3 +225,17 @@ def test_checked_sensor_names_what_a_camera_told():
     for row in ([1, 0, 0], [0, 0, 0, 0], [1, -1, 0, 0], [np.nan, 1, 1, 1]):
         with pytest.raises(CameraError, match="likelihood of class 1"):
             CheckedSensor(Odd(1, row), 4).likelihood(1)
+
+
+def test_a_forced_flight_that_cannot_start_loses_nothing(folder):
+    """--force replaced the folder's finished mission as soon as it was given: a link that did not
+    open, or a camera that did not start, left the old photos without their summary."""
+    planned = cli("mission", "--field", "f.geojson", "--budget", "40", "--no-learn", "--out", "run", cwd=folder)
+    assert planned.returncode == 0, planned.stderr
+    before = {p.name: p.read_bytes() for p in (folder / "run").iterdir() if p.is_file()}
+    for bad in (["--connect", "tcp:127.0.0.1:1", "--camera", "sim:truth.npy"],
+                ["--connect", "udp:127.0.0.1:9", "--camera", "json:nosuch"]):
+        out = cli("fly", *bad, "--field", "f.geojson", *FLY, "--force", "--out", "run", cwd=folder, timeout=120)
+        assert out.returncode == 2 and "--resume" not in out.stderr, out.stderr
+        after = {p.name: p.read_bytes() for p in (folder / "run").iterdir() if p.is_file()}
+        assert after == before

@@ -11,6 +11,7 @@ without touching the process environment.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 from ..errors import InputError
@@ -36,12 +37,21 @@ def mavlink2_connection(address: str, *, source_system: int, source_component: i
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import ardupilotmega as v2
 
+    def refuse(reason: str) -> InputError:
+        return InputError(f"cannot open the MAVLink link {address!r}: {reason} (expected e.g. udpin:0.0.0.0:14550, "
+                          "udpout:HOST:PORT, tcp:HOST:PORT or a serial device)")
+
+    if not address.strip():
+        raise refuse("empty")
+    if os.path.isfile(address) or os.path.isdir(address):  # pymavlink would read a file as a log, forever
+        raise refuse("a file or folder, not a serial device")
     try:
         conn = mavutil.mavlink_connection(address, source_system=source_system, source_component=source_component)
-    except (ValueError, OSError) as exc:  # pymavlink parses the address as it opens it
+    except (ValueError, OSError, OverflowError) as exc:  # pymavlink parses the address as it opens it
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise InputError(f"cannot open the MAVLink link {address!r}: {reason} (expected e.g. udpin:0.0.0.0:14550, "
-                         "udpout:HOST:PORT, tcp:HOST:PORT or a serial device)") from None
+        raise refuse(reason) from None
+    except ImportError:  # a serial device, without pyserial installed
+        raise refuse("serial links need pyserial (pip install pyserial)") from None
     if conn.WIRE_PROTOCOL_VERSION != "2.0":
         old = conn.mav
         conn.mav = v2.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)

@@ -533,6 +533,11 @@ def run_campaign(
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out, "campaign folder") if lock else contextlib.nullcontext():
         _refuse_links(out, [*STORE_FILES, *REPORT_FILES, *(f"fields-{s}.npy" for s in set_names)])
+        if not (out / "results.sqlite").exists():
+            found = [name for name in REPORT_FILES if (out / name).exists()]
+            if found:  # a campaign's names, but no campaign's store: someone else's files
+                raise InputError(f"{out} holds {', '.join(found[:3])} but no campaign store (results.sqlite): not a "
+                                 "campaign's files to replace; choose another --out")
         store = ResultStore(out / "results.sqlite")
         previous = store.meta("config")
         if previous is not None and previous != config:

@@ -30,6 +30,7 @@ import math
 import os
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -296,7 +297,7 @@ def _from_npz(p: Path, n_classes: int | None) -> TruthFields:
             try:
                 with zf.open(members[name]) as f:
                     arrays[name] = _read_npy(f, f"{p}[{name}]", MAX_CELLS if name != "meta" else 1)
-            except (zipfile.BadZipFile, OSError, EOFError, RuntimeError) as exc:
+            except (zipfile.BadZipFile, zlib.error, OSError, EOFError, RuntimeError) as exc:
                 raise InputError(f"{p}: damaged .npz member {name!r} ({exc})") from None
     meta_arr = arrays["meta"]
     if meta_arr.dtype.kind != "U" or meta_arr.ndim != 0:

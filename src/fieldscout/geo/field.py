@@ -21,6 +21,7 @@ import math
 import warnings
 import xml.etree.ElementTree as ET
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -102,7 +103,7 @@ def _check_kml_coordinates(path: Path) -> None:
                 root = ET.fromstring(z.read(name))
         else:
             root = ET.parse(path).getroot()
-    except (ET.ParseError, zipfile.BadZipFile, OSError) as exc:
+    except (ET.ParseError, zipfile.BadZipFile, zlib.error, OSError) as exc:
         raise InputError(f"{path}: not valid KML ({' '.join(str(exc).split())})") from None
     for el in root.iter():
         if not el.tag.endswith("coordinates"):
