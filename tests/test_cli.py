@@ -67,6 +67,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         ("mission", "--rows", "4", "--cols", "5", "--plot-size", "1e308"),
         ("mission", "--truth", ""),
         ("campaign", "--rows", "4", "--cols", "5", "--count", "1", "--scheduler", ""),
+        ("import-table", "pts.csv", "--xy", "x,y", "--cell", "3", "--row", "r", "--out", "p.npz"),
     ]
     (tmp_path / "mine.png").write_text("my notes")
     (tmp_path / "junk.npy").write_text("not numpy")

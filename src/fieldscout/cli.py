@@ -1237,6 +1237,9 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
                 raise InputError(f"--map takes TEXT=NUMBER[,TEXT=NUMBER...], got {item!r}")
             value_map[text.strip()] = np.nan if number.strip().upper() == "NA" else numbers(number, "--map")[0]
     cell: float | tuple[float, ...] | None = None
+    if args.xy and (args.row != "row" or args.col != "col"):
+        raise InputError("--xy X,Y places point samples by their metres; --row and --col place a grid's plots: "
+                         "give one or the other")
     if args.cell is not None and not args.xy:
         raise InputError("--cell sizes the bins of point samples: it needs --xy X,Y (a table of rows and columns "
                          "is already on its plot grid)")
