@@ -253,3 +253,17 @@ def test_resume_takes_the_journals_path(tmp_path):
         mission.fly(model, truth, resume=[{"a": 1}])
     with pytest.raises(fs.InputError, match="seed must be an integer >= 0"):
         model.sample(1, seed=-1)
+
+
+def test_a_journal_with_a_repeated_or_missing_photo_says_which(tmp_path):
+    grid = fs.FieldGrid(4, 5)
+    model = fs.mrf.m1(grid)
+    truth = model.sample(1, seed=2)[0]
+    run_mission(truth, model, "lattice", "paper", 60.0, journal=tmp_path / "j.jsonl")
+    lines = (tmp_path / "j.jsonl").read_text().splitlines()
+    photos = [i for i, line in enumerate(lines) if '"observation"' in line]
+    for edited, says in (([*lines[:photos[2]], lines[photos[1]], *lines[photos[2]:]], "repeats step 1"),
+                         (lines[:photos[1]] + lines[photos[1] + 1:], "is step 2, not 1")):
+        (tmp_path / "e.jsonl").write_text("\n".join(edited) + "\n")
+        with pytest.raises(fs.InputError, match=says):
+            read_journal(tmp_path / "e.jsonl")

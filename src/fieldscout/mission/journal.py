@@ -117,7 +117,11 @@ def read_journal(path: str | Path) -> JournalContents:
             ok = (r.get("step") == i and _is_int(r.get("plot")) and _is_int(r.get("observed"))
                   and _is_number(r.get("distance_m")) and _is_number(r.get("energy_j")))
             if not ok:
-                raise InputError(f"{p}: line {number}: observation record {i} is malformed")
+                step = r.get("step")
+                why = (f"it repeats step {step}" if _is_int(step) and step < i else
+                       f"it is step {step}, not {i} (a record is missing before it)" if _is_int(step) else
+                       "a field is missing or not a number")
+                raise InputError(f"{p}: line {number}: observation record {i} is malformed: {why}")
             out.observations.append(r)
         elif kind == "plan":
             if not _is_int(r.get("step")) or not isinstance(r.get("plots"), list):
