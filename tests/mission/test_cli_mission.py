@@ -274,12 +274,16 @@ def test_a_strategy_flies_with_the_settings_given_on_the_command_line(tmp_path):
     assert runs["often"]["replans"] > runs["default"]["replans"]
     header = json.loads((tmp_path / "often" / "journal.jsonl").read_text().splitlines()[0])
     assert header["mission"]["strategy_options"] == {"replan_every": 1, "max_replans": 40}
-    # the replanning flags fill in what a spec leaves out; the spec wins where both speak
+    # the replanning flags fill in what a spec leaves out; where both speak it is refused (the spec
+    # used to win without a word)
     out = cli("--rows", "8", "--cols", "10", "--budget", "300", "--strategy", "replanning(n_goals=3)",
-              "--n-goals", "7", "--threshold-per-goal", "0.5", "--out", "paper", cwd=tmp_path)
+              "--threshold-per-goal", "0.5", "--out", "paper", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     options = json.loads((tmp_path / "paper" / "summary.json").read_text())["strategy_options"]
     assert options["n_goals"] == 3 and options["threshold_per_goal"] == 0.5
+    out = cli("--rows", "8", "--cols", "10", "--budget", "300", "--strategy", "replanning(n_goals=3)",
+              "--n-goals", "7", "--out", "both", cwd=tmp_path)
+    assert out.returncode == 2 and "both set n_goals" in out.stderr and not (tmp_path / "both").exists()
 
 
 def test_a_budget_that_buys_no_photo_is_warned_about(tmp_path):
