@@ -118,9 +118,12 @@ def read_journal(path: str | Path) -> JournalContents:
                   and _is_number(r.get("distance_m")) and _is_number(r.get("energy_j")))
             if not ok:
                 step = r.get("step")
-                why = (f"it repeats step {step}" if _is_int(step) and step < i else
-                       f"it is step {step}, not {i} (a record is missing before it)" if _is_int(step) else
-                       "a field is missing or not a number")
+                if not isinstance(step, int) or isinstance(step, bool) or step == i:
+                    why = "a field is missing or not a number"
+                elif step < i:
+                    why = f"it repeats step {step}"
+                else:
+                    why = f"it is step {step}, not {i} (a record is missing before it)"
                 raise InputError(f"{p}: line {number}: observation record {i} is malformed: {why}")
             out.observations.append(r)
         elif kind == "plan":
