@@ -340,6 +340,13 @@ def load_fields(path: str | Path, n_classes: int | None = None) -> np.ndarray:
     return np.array(truth.classes)
 
 
+def _refuse_large_sample(count: int, plots: int) -> None:
+    """``generate`` and a campaign's sampled fields: at most 50 x MAX_PLOTS plots drawn at once."""
+    if count * plots > 50 * MAX_PLOTS:
+        raise InputError(f"--count {count} fields of {plots:,} plots is more than fieldscout samples at once "
+                         f"({50 * MAX_PLOTS:,} plots)")
+
+
 class _SweepProgress:
     """Gibbs sweeps done, on stderr, for a sample big enough to take a while (every 2 s at most)."""
 
@@ -367,9 +374,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
     _take_shape(args, None, "")
     model = build_model(args)
-    if args.count * model.grid.n_plots > 50 * MAX_PLOTS:
-        raise InputError(f"--count {args.count} fields of {model.grid.n_plots:,} plots is more than fieldscout "
-                         f"generates at once ({50 * MAX_PLOTS:,} plots)")
+    _refuse_large_sample(args.count, model.grid.n_plots)
     out = Path(args.out)
     if out.suffix.lower() not in (".npz", ".npy"):
         raise InputError(f"--out {out}: name it *.npz (the fields with their K and plot size) or *.npy (the bare "
@@ -616,7 +621,7 @@ def _start_over(out: Path) -> None:
     maps, so that no file of the old mission is left beside the new one's."""
     (out / "summary.json").unlink(missing_ok=True)
     for name in MISSION_OUTPUTS:
-        if name not in ("journal.jsonl", "truth.npy"):  # rewritten as the new mission starts
+        if name not in ("summary.json", "journal.jsonl", "truth.npy"):  # the last two: rewritten as it starts
             (out / name).unlink(missing_ok=True)
 
 
@@ -1171,9 +1176,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             raise InputError(f"a {args.rows} x {args.cols} field has {args.rows * args.cols:,} plots; fieldscout "
                              f"plans over at most {MAX_PLOTS:,}")
         count = 150 if args.count is None else args.count
-        if count * args.rows * args.cols > 50 * MAX_PLOTS:
-            raise InputError(f"--count {count} fields of {args.rows * args.cols:,} plots is more than fieldscout "
-                             f"samples at once ({50 * MAX_PLOTS:,} plots per model)")
+        _refuse_large_sample(count, args.rows * args.cols)
         for i, m in enumerate(models):
             model = MODELS[m](FieldGrid(args.rows, args.cols, *_plot_sizes(args)), n_classes=classes)
             fields[m] = model.sample(count,

@@ -156,12 +156,14 @@ def test_replanning_uses_its_budget_after_the_neighbour_rule_runs_dry():
     assert len(set(relaxed.path)) == len(relaxed.path)
 
 
+def _lattice_on_a_small_field():
+    model = fs.mrf.m1(fs.FieldGrid(4, 5))
+    return model, model.sample(1, seed=1)[0], fs.Mission("lattice", budget=60)
+
+
 def test_a_bad_header_or_sensor_is_refused_before_the_journal_is_touched(tmp_path):
-    grid = fs.FieldGrid(4, 5)
-    model = fs.mrf.m1(grid)
-    truth = model.sample(1, seed=1)[0]
+    model, truth, mission = _lattice_on_a_small_field()
     journal = tmp_path / "keep.jsonl"
-    mission = fs.Mission("lattice", budget=60)
     mission.fly(model, truth, journal=journal)
     kept = journal.read_bytes()
     for header, says in (({"note": np.float32(1)}, "plain JSON data"), ({"truth": "x"}, "'truth'"),
@@ -176,11 +178,8 @@ def test_a_bad_header_or_sensor_is_refused_before_the_journal_is_touched(tmp_pat
 
 
 def test_a_journal_already_there_is_not_replaced_unless_asked(tmp_path):
-    grid = fs.FieldGrid(4, 5)
-    model = fs.mrf.m1(grid)
-    truth = model.sample(1, seed=1)[0]
+    model, truth, mission = _lattice_on_a_small_field()
     journal = tmp_path / "j.jsonl"
-    mission = fs.Mission("lattice", budget=60)
     first = mission.fly(model, truth, journal=journal)
     kept = journal.read_bytes()
     with pytest.raises(fs.InputError, match=r"j.jsonl exists already .*resume it.*overwrite_journal=True"):
