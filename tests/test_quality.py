@@ -88,6 +88,11 @@ def test_metrics_and_eq2():
     with pytest.raises(fs.InputError, match="no plot"):
         fs.ces(square, square, mask=np.zeros(6, bool))
     assert fs.ces(np.where(square > 0, square, -1), square, mask=square > 0) == 1.0  # -1 outside the field
+    for mask, says in (((square > 0).T, r"mask has shape \(3, 2\)"), (np.full(6, 0.5), "booleans"),
+                       (np.ones(5, bool), "mask has shape")):
+        with pytest.raises(fs.InputError, match=says):
+            fs.ces(square, square, mask=mask)
+    assert fs.ces(square.ravel(), square.ravel(), mask=square > 0) == 1.0  # flat maps, the mask as the grid
 
 
 def test_expected_gain_and_the_confusion_name_a_bad_setting():

@@ -976,7 +976,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                 header = None if contents else {  # a resume keeps its own header
                     "cli": _mission_flags(args), "fly": {k: getattr(args, k) for k in fly_keys},
                     **_grid_header(geofield)}
-                if contents is None:  # the link is up, the camera started: the old flight gives way
+                if contents is None:  # link up, camera started, vehicle ready: the old flight gives way
+                    vehicle.check_ready()
                     _start_over(out)
                 try:
                     result = mission.fly(model, None, sensor=sensor, vehicle=vehicle, journal=out / "journal.jsonl",

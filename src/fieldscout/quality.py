@@ -19,7 +19,7 @@ from .grid import FieldGrid
 from .mrf import _kernels
 from .mrf.belief_propagation import Posterior
 from .mrf.model import PairwiseMRF
-from .validation import check_integer, check_number, check_whole_numbers
+from .validation import check_integer, check_mask, check_number, check_whole_numbers
 
 __all__ = [
     "DEFAULT_GAIN_RADIUS_M",
@@ -71,11 +71,10 @@ def _check_maps(estimate: ArrayLike, truth: ArrayLike, mask: ArrayLike | None):
     e, t = _class_map(estimate, "estimate"), _class_map(truth, "truth")
     if e.size != t.size or (e.ndim > 1 and t.ndim > 1 and e.shape != t.shape):  # a transposed map is not the map
         raise InputError(f"estimate and truth differ in shape: {e.shape} vs {t.shape}")
+    shape = next((a.shape for a in (e, t, np.asarray(mask)) if a.ndim == 2), (1, e.size))
     e, t = e.ravel(), t.ravel()
-    if mask is not None:
-        m = np.asarray(mask, dtype=bool).ravel()
-        if m.shape != e.shape:
-            raise InputError(f"mask has {m.size} plots, the maps {e.size}")
+    if mask is not None:  # a transposed or 0.5-valued mask would score the wrong plots without a word
+        m = check_mask(mask, shape)
         e, t = e[m], t[m]
     if e.size == 0:
         raise InputError("the maps hold no plot (inside the mask) to score")

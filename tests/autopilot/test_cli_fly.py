@@ -239,3 +239,24 @@ def test_a_forced_flight_that_cannot_start_loses_nothing(folder):
         assert out.returncode == 2 and "--resume" not in out.stderr, out.stderr
         after = {p.name: p.read_bytes() for p in (folder / "run").iterdir() if p.is_file()}
         assert after == before
+
+
+def test_a_forced_flight_refused_at_pre_flight_loses_nothing(folder, field, launch):
+    """The link opens and the camera starts, but the vehicle cannot take off (a flat battery): the
+    pre-flight checks ran only at take-off, after the old flight had given way."""
+    first, link = emulator(field, launch)
+    try:
+        flown = cli("fly", "--connect", link, "--field", "f.geojson", "--camera", "sim:truth.npy", *FLY,
+                    "--out", "run", cwd=folder)
+    finally:
+        first.close()
+    assert flown.returncode == 0, flown.stderr
+    before = {p.name: p.read_bytes() for p in (folder / "run").iterdir() if p.is_file()}
+    flat, link = emulator(field, launch, battery_pct=30.0)
+    try:
+        out = cli("fly", "--connect", link, "--field", "f.geojson", "--camera", "sim:truth.npy", *FLY, "--force",
+                  "--out", "run", cwd=folder)
+    finally:
+        flat.close()
+    assert out.returncode == 2 and "battery at 30 %" in out.stderr and "Traceback" not in out.stderr, out.stderr
+    assert {p.name: p.read_bytes() for p in (folder / "run").iterdir() if p.is_file()} == before

@@ -842,6 +842,13 @@ class MavlinkVehicle(VehicleAccounts):
         self._cursor = 0
         return u
 
+    def check_ready(self) -> None:
+        """The pre-flight checks of take-off, run now: a caller that is about to replace the
+        previous flight's files asks first, so that a vehicle that cannot take off loses nothing.
+        Take-off checks again (minutes of planning may lie between)."""
+        if not self._airborne:
+            self._preflight()
+
     def _preflight(self) -> None:
         """GPS, battery and home before take-off; raises PreflightError naming what is missing."""
         m = self._mav
