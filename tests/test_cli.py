@@ -145,3 +145,25 @@ def test_cache_dir_choice():
     assert choose_cache_dir(pkg, {"HOME": "/h"}, lambda p: p == pkg) is None
     assert choose_cache_dir(pkg, {"HOME": "/h"}, lambda p: str(p).startswith("/h")) is None
     assert "fieldscout-numba-" in choose_cache_dir(pkg, {"HOME": "/h"}, lambda p: False)
+
+
+def test_comma_lists_refuse_empty_and_repeated_entries_and_out_must_be_a_folder(tmp_path):
+    (tmp_path / "a.npz").write_bytes(b"mine")
+    for args, says in ((("--model", "m1,m1"), "m1 given twice"), (("--model", "m1,"), "empty entry"),
+                       (("--budgets", "10,,20"), "empty entry"), (("--out", "a.npz"), "a.npz is a file, not a folder")):
+        out = run_cli("campaign", "--rows", "6", "--cols", "6", "--count", "2", *args, cwd=tmp_path)
+        assert out.returncode == 2 and says in out.stderr and "Traceback" not in out.stderr, (args, out.stderr)
+    out = run_cli("campaign", "--truth", ",builtin:weeds", cwd=tmp_path)
+    assert out.returncode == 2 and "empty entry" in out.stderr, out.stderr
+    out = run_cli("mission", "--rows", "6", "--cols", "6", "--budget", "20", "--out", "a.npz", cwd=tmp_path)
+    assert out.returncode == 2 and "is a file, not a folder" in out.stderr, out.stderr
+    assert (tmp_path / "a.npz").read_bytes() == b"mine"
+
+
+def test_resume_and_force_together_are_refused(tmp_path):
+    done = run_cli("mission", "--rows", "6", "--cols", "6", "--budget", "20", "--no-learn", "--out", "m", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    before = {p.name: p.read_bytes() for p in (tmp_path / "m").iterdir() if p.is_file()}
+    out = run_cli("mission", "--resume", "m", "--force", cwd=tmp_path)
+    assert out.returncode == 2 and "give one of them" in out.stderr, out.stderr
+    assert {p.name: p.read_bytes() for p in (tmp_path / "m").iterdir() if p.is_file()} == before

@@ -509,3 +509,23 @@ def test_import_table_cli_bad_input_is_one_line_and_status_2(tmp_path):
         assert "Traceback" not in out.stderr, args
     assert (tmp_path / "keep.npz").read_bytes() == b"precious"  # nothing already written is lost
     assert not (tmp_path / "field.npz").exists()
+
+
+def test_import_table_names_a_bad_line_rather_than_the_delimiter(tmp_path):
+    good = grid_table(np.arange(20).reshape(4, 5) % 4)
+    write(tmp_path, good + "1,2\n", "short.csv")
+    write(tmp_path, good + "1,2,3,4\n", "long.csv")
+    write(tmp_path, "# my survey\n" + good, "comment.csv")
+    write(tmp_path, "row,col,count\n" + "9" * 100_000 + ",1,2\n1,2,3\n", "wide.csv")
+    write(tmp_path, good, "ok.csv")
+    for name, says in (("short.csv", "has 2 entries, the header 3"), ("long.csv", "has 4 entries, the header 3"),
+                       ("comment.csv", "starts with '#'")):
+        out = run_cli("import-table", name, cwd=tmp_path)
+        assert out.returncode == 2 and says in out.stderr, (name, out.stderr)
+    wide = run_cli("import-table", "wide.csv", cwd=tmp_path)
+    assert wide.returncode == 2 and len(wide.stderr) < 1000 and "characters ..." in wide.stderr, wide.stderr[:500]
+    for args, says in ((("--map", "Y=1,N=0,Y=2"), "mapped twice"), (("--source", ""), "empty")):
+        out = run_cli("import-table", "ok.csv", *args, cwd=tmp_path)
+        assert out.returncode == 2 and says in out.stderr, (args, out.stderr)
+    flat = run_cli("import-table", "ok.csv", "--thresholds", "100,200,300", cwd=tmp_path)
+    assert flat.returncode == 0 and "warning: every surveyed plot is class 0" in flat.stderr, flat.stderr

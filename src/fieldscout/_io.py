@@ -103,6 +103,8 @@ class FolderLock:
     def __enter__(self) -> FolderLock:
         import fcntl
 
+        if self.folder.exists() and not self.folder.is_dir():
+            raise InputError(f"{self.folder} is a file, not a folder: give another --out")
         self._created = not self.folder.exists()
         self.folder.mkdir(parents=True, exist_ok=True)
         path = self.folder / ".fieldscout.lock"

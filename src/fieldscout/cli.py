@@ -695,6 +695,8 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     contents = None
     if args.resume is not None:
         out = Path(args.resume)
+        if args.force:  # one goes on with the folder's mission, the other replaces it
+            raise InputError("--resume goes on with a mission, --force replaces it: give one of them")
         if not (out / "journal.jsonl").exists():
             raise InputError(f"--resume {out}: no journal.jsonl there to resume from")
         contents = _resume_flags(out, args)
@@ -859,6 +861,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     contents = None
     if args.resume is not None:
         out = Path(args.resume)
+        if args.force:  # one goes on with the folder's mission, the other replaces it
+            raise InputError("--resume goes on with a mission, --force replaces it: give one of them")
         if not (out / "journal.jsonl").exists():
             raise InputError(f"--resume {out}: no journal.jsonl there to resume from")
         contents = _resume_flags(out, args)
@@ -1109,9 +1113,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     strategies = [format_strategy_spec(*parse_strategy_spec(s)) for s in split_strategy_specs(args.strategies)]
     if not strategies:
         raise InputError("--strategies names no strategy")
-    models = [m.strip() for m in args.model.split(",") if m.strip()]
-    if not models:
-        raise InputError("--model names no model")
+    models = _comma_items(args.model, "--model")
     for m in models:
         if m not in MODELS:
             raise InputError(f"unknown model {m!r}; choose from {', '.join(MODELS)}")
@@ -1121,8 +1123,9 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     if args.budgets is not None:
         if args.budget is not None:
             raise InputError("give --budget or --budgets, not both")
+        entries = _comma_items(args.budgets, "--budgets")
         try:
-            budgets = [float(b) for b in args.budgets.split(",") if b.strip()]
+            budgets = [float(b) for b in entries]
         except ValueError:
             raise InputError(f"--budgets takes comma-separated numbers, got {args.budgets!r}") from None
         if not budgets or any(not np.isfinite(b) or b < 0 for b in budgets):
@@ -1134,9 +1137,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         # real fields: each keeps its grid, K (stored; --classes only for a legacy .npy) and mask,
         # and is flown under every --model
         named: set[str] = set()
-        for item in (x.strip() for spec in args.truth for x in spec.split(",")):
-            if not item:
-                continue
+        for item in (x for spec in args.truth for x in _comma_items(spec, "--truth", repeats=True)):
             same = item if item.startswith("builtin:") else str(Path(item).resolve())
             if same in named:  # flown twice, its fields would count twice in the tables
                 raise InputError(f"--truth {item}: named twice")
@@ -1239,6 +1240,8 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
             text, eq, number = entry.partition("=")
             if not eq or not text.strip():
                 raise InputError(f"--map takes TEXT=NUMBER[,TEXT=NUMBER...], got {item!r}")
+            if text.strip() in value_map:
+                raise InputError(f"--map {text.strip()!r} is mapped twice")
             value_map[text.strip()] = np.nan if number.strip().upper() == "NA" else numbers(number, "--map")[0]
     cell: float | tuple[float, ...] | None = None
     if args.xy and (args.row != "row" or args.col != "col"):
@@ -1295,6 +1298,10 @@ def _cmd_import_table(args: argparse.Namespace) -> int:
         done.append(f"{prov['plots_combined']} plots combine several records by {prov['combine']}")
     print(f"wrote {truth.describe()} to {out}")
     print(f"read {prov['records']} records of {prov['table']}: {'; '.join(done)}")
+    shares = truth.class_shares()
+    if shares.max() == 1.0:  # nothing to map: every plot is one class (thresholds above the data?)
+        print(f"fieldscout: warning: every surveyed plot is class {int(shares.argmax())}; check --thresholds "
+              "or --classes", file=sys.stderr)
     return 0
 
 
@@ -1469,7 +1476,8 @@ def make_parser() -> argparse.ArgumentParser:
                    "else quantiles), quantiles or zero-aware (default auto)")
     t.add_argument("--plot-width", type=_plot_side, default=None, help="plot extent across the rows, metres (stored)")
     t.add_argument("--plot-length", type=_plot_side, default=None, help="plot extent along the rows, metres (stored)")
-    t.add_argument("--source", default=None, help="where the data come from, stored with the field (default: path)")
+    t.add_argument("--source", type=_text, default=None,
+                   help="where the data come from, stored with the field (default: path)")
     t.add_argument("--out", type=_out_path, default="field.npz", help="output .npz (default field.npz)")
     t.add_argument("--force", action="store_true", help="replace --out if it exists")
     t.set_defaults(func=_cmd_import_table)
@@ -1496,11 +1504,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except FieldscoutError as exc:
         hint = "" if isinstance(exc, InputError) or "--resume" in str(exc) else _resume_hint(args)
-        print(f"fieldscout: error: {exc}{hint}", file=sys.stderr)
+        print(f"fieldscout: error: {_shortened(str(exc))}{hint}", file=sys.stderr)
         return 2
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"fieldscout: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        print(f"fieldscout: error: {_shortened(f'{where}{exc.strerror or exc}')}", file=sys.stderr)
         return 2
     except MemoryError:
         print("fieldscout: error: out of memory (the input is too large for this machine)", file=sys.stderr)
@@ -1510,15 +1518,46 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def _comma_items(text: str, flag: str, repeats: bool = False) -> list[str]:
+    """The entries of a comma-separated list, each stripped: an empty entry (``10,,20``) or, unless
+    ``repeats``, one given twice is refused (it was dropped, or flown twice, without a word)."""
+    items = [x.strip() for x in text.split(",")]
+    if not any(items):
+        raise InputError(f"{flag} names nothing")
+    if not all(items):
+        raise InputError(f"{flag} {text!r}: an empty entry between commas")
+    if not repeats:
+        twice = sorted({x for x in items if items.count(x) > 1})
+        if twice:
+            raise InputError(f"{flag} {text!r}: {', '.join(twice)} given twice")
+    return items
+
+
+#: An error line longer than this is cut in its middle (a quoted 100,000-digit value).
+MAX_MESSAGE_CHARS = 400
+
+
+def _shortened(message: str) -> str:
+    if len(message) <= MAX_MESSAGE_CHARS:
+        return message
+    half = MAX_MESSAGE_CHARS // 2
+    return f"{message[:half]} [... {len(message) - 2 * half:,} characters ...] {message[-half:]}"
+
+
 def _resume_hint(args: argparse.Namespace, lead: str = ";") -> str:
-    """How to go on with a mission or flight stopped part way, if its journal holds photos to go on from."""
+    """How to go on with a mission, flight or campaign stopped part way, if it has work to go on from."""
+    if args.command == "campaign":
+        store = Path(args.out) / "results.sqlite"
+        return (f"{lead} the finished missions are in {store}; the same command goes on from them"
+                if store.exists() else "")
     if args.command not in ("mission", "fly"):
         return ""
     folder = args.resume or args.out
     if not (Path(folder) / "journal.jsonl").exists() or (Path(folder) / "summary.json").exists():
         return ""
+    link = " --connect LINK" if args.command == "fly" else ""  # the link is not a mission setting
     return (f"{lead} every photo so far is in {folder}/journal.jsonl; go on with `fieldscout {args.command} "
-            f"--resume {folder}`")
+            f"--resume {folder}{link}`")
 
 
 if __name__ == "__main__":

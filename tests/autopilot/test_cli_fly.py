@@ -78,6 +78,7 @@ def test_fly_resumes_an_interrupted_flight(folder, field, launch):
     finally:
         emu.close()
     assert lost.returncode == 2 and "no MAVLink message" in lost.stderr and "--resume" in lost.stderr
+    assert "`fieldscout fly --resume run --connect LINK`" in lost.stderr, lost.stderr  # the link is not kept
     assert "Traceback" not in lost.stderr
     d = folder / "run"
     k = len(read_journal(d / "journal.jsonl").observations)

@@ -111,8 +111,24 @@ def _sniff(p: Path, lines: list[str]) -> tuple[str, bool]:
         h, rows = shapes[d]
         if h >= 2 and rows == {h + 1}:
             return d, True
+    # one bad line among good ones: take the delimiter most lines agree on, so that the reader
+    # names that line (a delimiter problem it is not)
+    agree = {d: _rows_like_header(head, d) if shapes[d][0] >= 2 else -1 for d in _SNIFF_ORDER}
+    best = max(_SNIFF_ORDER, key=lambda d: agree[d])
+    if agree[best] > 0.5 * (len(head) - 1):
+        return best, False
+    comment = " (line 1 starts with '#': remove comment lines first)" if lines[0].lstrip().startswith("#") else ""
     raise InputError(f"{p}: cannot tell the delimiter (tried tab, semicolon, comma, pipe and whitespace on the "
-                     "first lines): give --delimiter")
+                     f"first lines){comment}: give --delimiter")
+
+
+def _rows_like_header(lines: list[str], delimiter: str) -> int:
+    """How many of the lines after the first split into as many entries as the first."""
+    try:
+        counts = [len(f) for f in _split(lines, delimiter)]
+    except csv.Error:
+        return 0
+    return sum(c == counts[0] for c in counts[1:])
 
 
 @dataclass(frozen=True)

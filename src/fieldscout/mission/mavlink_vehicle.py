@@ -481,7 +481,7 @@ class MavlinkVehicle(VehicleAccounts):
         finally:
             self._recovering = False
         raise LinkLostError(f"no MAVLink message from the vehicle for {silence:.1f} s mid-mission; {note}; the "
-                            "journal keeps the mission for --resume")
+                            "journal keeps the mission, to resume it")
 
     # ============================================================== handlers
     def _on_heartbeat(self, msg: Any) -> None:
