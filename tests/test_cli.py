@@ -167,3 +167,9 @@ def test_resume_and_force_together_are_refused(tmp_path):
     out = run_cli("mission", "--resume", "m", "--force", cwd=tmp_path)
     assert out.returncode == 2 and "give one of them" in out.stderr, out.stderr
     assert {p.name: p.read_bytes() for p in (tmp_path / "m").iterdir() if p.is_file()} == before
+
+
+def test_a_huge_budget_reads_short_in_the_progress_lines(tmp_path):
+    out = run_cli("mission", "--rows", "6", "--cols", "6", "--budget", "1e308", "--no-learn", "--out", "m",
+                  cwd=tmp_path)
+    assert out.returncode == 0 and "1e+308 m left" in out.stderr and max(map(len, out.stderr.splitlines())) < 200

@@ -527,5 +527,8 @@ def test_import_table_names_a_bad_line_rather_than_the_delimiter(tmp_path):
     for args, says in ((("--map", "Y=1,N=0,Y=2"), "mapped twice"), (("--source", ""), "empty")):
         out = run_cli("import-table", "ok.csv", *args, cwd=tmp_path)
         assert out.returncode == 2 and says in out.stderr, (args, out.stderr)
+    write(tmp_path, "row,col,count\n0,0,0\n0,1,1\n0,2,2\n1,0,3\n1,1,4\n1,2,5\n", "from0.csv")
+    zeros = run_cli("import-table", "from0.csv", "--na", "0", "--out", "z.npz", cwd=tmp_path)  # row 0, col 0 stay
+    assert zeros.returncode == 0 and "a field of 2 x 3 plots (1 unknown)" in zeros.stdout, zeros.stderr
     flat = run_cli("import-table", "ok.csv", "--thresholds", "100,200,300", cwd=tmp_path)
     assert flat.returncode == 0 and "warning: every surveyed plot is class 0" in flat.stderr, flat.stderr

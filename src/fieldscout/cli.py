@@ -446,7 +446,7 @@ class _Progress:
         self.unprinted = None
         score = f", CES {row['ces']:.2f}" if row["ces"] is not None else ""
         line = (f"fieldscout: {row['step'] + 1} observations (sampling limit {self.total}), "
-                f"{row['distance_m']:.0f} m flown, {row['budget_left']:.0f} {self.unit} left, "
+                f"{_amount(row['distance_m'])} m flown, {_amount(row['budget_left'])} {self.unit} left, "
                 f"{row['replans']} replans{score}")
         print(("\r" + line + "   ") if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
 
@@ -1467,7 +1467,7 @@ def make_parser() -> argparse.ArgumentParser:
     t.add_argument("--map", action="append", metavar="TEXT=NUMBER,...",
                    help="categorical values as numbers, e.g. Y=1,N=0 (NUMBER may be NA)")
     t.add_argument("--na", action="append", metavar="TEXT",
-                   help="another entry meaning 'not surveyed' (always: NA, empty, '.', '*', NaN, N/A)")
+                   help="another value-column entry meaning 'not surveyed' (always: NA, empty, '.', '*', NaN, N/A)")
     t.add_argument("--classes", type=_classes, default=None,
                    help=f"abundance classes K, 2..{MAX_CLASSES} (default 4; --builtin: its documented rule)")
     t.add_argument("--thresholds", type=_text, default=None, help="K-1 ascending cut points, comma-separated")
@@ -1531,6 +1531,11 @@ def _comma_items(text: str, flag: str, repeats: bool = False) -> list[str]:
         if twice:
             raise InputError(f"{flag} {text!r}: {', '.join(twice)} given twice")
     return items
+
+
+def _amount(x: float) -> str:
+    """A distance or budget for a progress line: whole units, or three digits for a huge one."""
+    return f"{x:.0f}" if abs(x) < 1e9 else f"{x:.3g}"
 
 
 #: An error line longer than this is cut in its middle (a quoted 100,000-digit value).

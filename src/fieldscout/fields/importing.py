@@ -165,7 +165,8 @@ def import_table(
     value_map : mapping of str to float, optional
         Categories of the value column as numbers, e.g. ``{"Y": 1, "N": 0}``; NaN maps to unknown.
     na_values : collection of str
-        More entries that mean "not surveyed".
+        More entries of the value column that mean "not surveyed" (the position columns keep
+        the usual NA tokens only).
     xy : (str, str), optional
         Names of x and y columns in metres: the samples are binned into cells (column
         ``floor((x - min x) / cell_x)``, row ``floor((y - min y) / cell_y)``); cells without a
@@ -206,6 +207,7 @@ def import_table(
     read = len(t.rows)
     t, said = _filter(t, {k: ([v] if isinstance(v, str) else v) for k, v in (where or {}).items()})
     na = set(NA_TOKENS) | {str(x).strip() for x in na_values}
+    place_na = set(NA_TOKENS)  # --na 0 means "a zero is not surveyed", not "row 0 is unknown"
     vmap = {str(k).strip(): float(x) for k, x in (value_map or {}).items()}
     values = _numbers(t, value, t.column(value, "value column"), na, "value", vmap)
     prov: dict[str, Any] = {"table": str(p), "delimiter": t.delimiter, "value": value, "records": read}
@@ -224,8 +226,8 @@ def import_table(
                 raise InputError(f"the {flag} is {float(given):g} m but the samples are binned on {binned:g} m "
                                  "cells: give one of the two, or the same size")
         plot_length_m, plot_width_m = cx, cy  # the cells are the field's plots: stored with it
-        x = _numbers(t, xy[0], t.column(xy[0], "x column"), na, "x")
-        y = _numbers(t, xy[1], t.column(xy[1], "y column"), na, "y")
+        x = _numbers(t, xy[0], t.column(xy[0], "x column"), place_na, "x")
+        y = _numbers(t, xy[1], t.column(xy[1], "y column"), place_na, "y")
         _no_na_positions(t, (x, y), xy)
         x0, y0 = float(x.min()), float(y.min())
         shape = _grid_shape(t, (np.floor((y.max() - y0) / cy) + 1, np.floor((x.max() - x0) / cx) + 1),
@@ -235,7 +237,7 @@ def import_table(
         combine = combine or "mean"
         prov.update(xy=list(xy), cell_m=[cx, cy], origin_m=[x0, y0])
     else:
-        rc = [_numbers(t, n, t.column(n, "column"), na, "position") for n in row_col]
+        rc = [_numbers(t, n, t.column(n, "column"), place_na, "position") for n in row_col]
         _no_na_positions(t, rc, row_col)
         for name, a in zip(row_col, rc, strict=True):
             frac = (a != np.floor(a)) | (np.abs(a) > 2**53)
