@@ -574,8 +574,13 @@ def _strategy_name_options(args: argparse.Namespace) -> tuple[str, dict[str, Any
 
 
 def _resume_flags(out: Path, args: argparse.Namespace):
+    """The journal of the mission or flight ``--resume`` goes on with; its settings put in ``args``."""
     from .mission import read_journal
 
+    if args.force:  # one goes on with the folder's mission, the other replaces it
+        raise InputError("--resume goes on with a mission, --force replaces it: give one of them")
+    if not (out / "journal.jsonl").exists():
+        raise InputError(f"--resume {out}: no journal.jsonl there to resume from")
     contents = read_journal(out / "journal.jsonl")
     flags = contents.header.get("cli")
     if not isinstance(flags, dict) or not set(_MISSION_FLAGS) - set(_LATER_FLAGS) <= set(flags):
@@ -695,10 +700,6 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     contents = None
     if args.resume is not None:
         out = Path(args.resume)
-        if args.force:  # one goes on with the folder's mission, the other replaces it
-            raise InputError("--resume goes on with a mission, --force replaces it: give one of them")
-        if not (out / "journal.jsonl").exists():
-            raise InputError(f"--resume {out}: no journal.jsonl there to resume from")
         contents = _resume_flags(out, args)
         if isinstance(contents.header.get("fly"), dict):
             raise InputError(f"--resume {out}: the journal of a real flight; resume it with `fieldscout fly --resume "
@@ -861,10 +862,6 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     contents = None
     if args.resume is not None:
         out = Path(args.resume)
-        if args.force:  # one goes on with the folder's mission, the other replaces it
-            raise InputError("--resume goes on with a mission, --force replaces it: give one of them")
-        if not (out / "journal.jsonl").exists():
-            raise InputError(f"--resume {out}: no journal.jsonl there to resume from")
         contents = _resume_flags(out, args)
         saved = contents.header.get("fly")
         if not isinstance(saved, dict):
@@ -1128,7 +1125,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             budgets = [float(b) for b in entries]
         except ValueError:
             raise InputError(f"--budgets takes comma-separated numbers, got {args.budgets!r}") from None
-        if not budgets or any(not np.isfinite(b) or b < 0 for b in budgets):
+        if any(not np.isfinite(b) or b < 0 for b in budgets):  # an empty list: refused by _comma_items
             raise InputError(f"--budgets takes comma-separated numbers >= 0, got {args.budgets!r}")
     fields: dict[str, Any] = {}
     if args.truth:

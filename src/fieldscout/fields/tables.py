@@ -91,18 +91,19 @@ def _split(lines: list[str], delimiter: str) -> Iterable[list[str]]:
     return csv.reader(lines, delimiter=delimiter, skipinitialspace=True)
 
 
-def _shape_of(lines: list[str], delimiter: str) -> tuple[int, set[int]]:
+def _entry_counts(lines: list[str], delimiter: str) -> list[int]:
+    """Entries per line with this delimiter ([0] where it splits no table)."""
     try:
-        counts = [len(f) for f in _split(lines, delimiter)]
+        return [len(f) for f in _split(lines, delimiter)]
     except csv.Error:  # e.g. an entry beyond the csv module's field limit: no table with this delimiter
-        return 0, set()
-    return counts[0], set(counts[1:])
+        return [0]
 
 
 def _sniff(p: Path, lines: list[str]) -> tuple[str, bool]:
     """(delimiter, R row names) that split the first lines into a consistent table."""
     head = lines[:_SNIFF_LINES]
-    shapes = {d: _shape_of(head, d) for d in _SNIFF_ORDER}
+    counts = {d: _entry_counts(head, d) for d in _SNIFF_ORDER}
+    shapes = {d: (c[0], set(c[1:])) for d, c in counts.items()}
     for d in _SNIFF_ORDER:  # header and rows agree
         h, rows = shapes[d]
         if h >= 2 and rows <= {h}:
@@ -113,7 +114,7 @@ def _sniff(p: Path, lines: list[str]) -> tuple[str, bool]:
             return d, True
     # one bad line among good ones: take the delimiter most lines agree on, so that the reader
     # names that line (a delimiter problem it is not)
-    agree = {d: _rows_like_header(head, d) if shapes[d][0] >= 2 else -1 for d in _SNIFF_ORDER}
+    agree = {d: sum(n == c[0] for n in c[1:]) if c[0] >= 2 else -1 for d, c in counts.items()}
     best = max(_SNIFF_ORDER, key=lambda d: agree[d])
     if agree[best] > 0.5 * (len(head) - 1):
         return best, False
@@ -121,14 +122,6 @@ def _sniff(p: Path, lines: list[str]) -> tuple[str, bool]:
     raise InputError(f"{p}: cannot tell the delimiter (tried tab, semicolon, comma, pipe and whitespace on the "
                      f"first lines){comment}: give --delimiter")
 
-
-def _rows_like_header(lines: list[str], delimiter: str) -> int:
-    """How many of the lines after the first split into as many entries as the first."""
-    try:
-        counts = [len(f) for f in _split(lines, delimiter)]
-    except csv.Error:
-        return 0
-    return sum(c == counts[0] for c in counts[1:])
 
 
 @dataclass(frozen=True)
@@ -195,8 +188,8 @@ def read_table(path: str | Path, delimiter: str | None = None) -> Table:
         delimiter, row_names = _sniff(p, lines)
         log.info("%s: delimiter %r%s", p, delimiter, " with R row names" if row_names else "")
     else:
-        h, rows = _shape_of(lines[:_SNIFF_LINES], delimiter)
-        row_names = len(lines) > 1 and rows == {h + 1}
+        counts = _entry_counts(lines[:_SNIFF_LINES], delimiter)
+        row_names = len(lines) > 1 and set(counts[1:]) == {counts[0] + 1}
     split = iter(_split(lines, delimiter))
     try:
         names = tuple(n.strip() for n in next(split))
