@@ -43,6 +43,15 @@ def test_generated_fields_keep_their_class_count_and_plot_size(tmp_path):
     assert summary["n_classes"] == 5 and summary["plot_width_m"] == 2.0
 
 
+def test_a_bare_npy_of_other_than_four_classes_says_what_to_give(tmp_path):
+    out = run_cli("generate", "--classes", "3", "--count", "1", "--rows", "4", "--cols", "5", "--out", "f.npy",
+                  cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "does not store K = 3; give --classes 3" in out.stderr
+    four = run_cli("generate", "--count", "1", "--rows", "4", "--cols", "5", "--out", "g.npy", cwd=tmp_path)
+    assert four.returncode == 0 and "note:" not in four.stderr
+
+
 def test_bad_input_is_one_line_and_status_2(tmp_path):
     np.save(tmp_path / "bad.npy", np.full((1, 3, 3), 9, dtype=np.int8))
     np.save(tmp_path / "ok.npy", np.zeros((2, 3, 3), dtype=np.int8))
@@ -56,6 +65,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         ("generate", "--classes", "33"),  # more than a truth file stores: refused before sampling
         ("generate", "--sweeps", "0"),  # a uniform random field, not a Gibbs sample
         ("generate", "--out", "ok.npy"),  # exists: maybe the only copy of a survey; --force replaces it
+        ("generate", "--out", "new.npy", "--plot-width", "1.8"),  # a .npy would drop the plot size
         ("show", "ok.npy", "--out", "notes.txt"),  # the picture is a PNG
         ("generate", "--count", "x"),  # argparse's own errors read as the commands' do
         ("generate", "--sweeps", "99999999999"),  # would run for days without a word
@@ -80,6 +90,7 @@ def test_bad_input_is_one_line_and_status_2(tmp_path):
         assert "Traceback" not in out.stderr
     assert np.load(tmp_path / "ok.npy").shape == (2, 3, 3) and not (tmp_path / "notes.txt").exists()
     assert (tmp_path / "mine.png").read_text() == "my notes" and not (tmp_path / "fieldscout-out").exists()
+    assert not (tmp_path / "new.npy").exists()
     assert run_cli("generate", "--count", "1", "--rows", "3", "--cols", "3", "--out", "ok.npy", "--force",
                    cwd=tmp_path).returncode == 0
 

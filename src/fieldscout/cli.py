@@ -379,6 +379,9 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in (".npz", ".npy"):
         raise InputError(f"--out {out}: name it *.npz (the fields with their K and plot size) or *.npy (the bare "
                          "class arrays)")
+    if out.suffix.lower() == ".npy" and (args.plot_size is not None or args.plot_length is not None):
+        raise InputError(f"--out {out}: a .npy holds the class arrays only, and the plot size would be lost; "
+                         "name it *.npz to keep it")
     _refuse_existing(out, args.force)
     fields = gibbs_sample(model, args.count, seed=args.seed, sweeps=args.sweeps,
                           progress=_SweepProgress(args.count * model.grid.n_plots * (args.sweeps or 200)))
@@ -396,6 +399,9 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         save_truth(truth, out)
     else:
         save_npy(out, fields)
+        if model.n_classes != 4:  # read back as 4 classes unless told: say so where it is written
+            print(f"note: {out} does not store K = {model.n_classes}; give --classes {model.n_classes} when you "
+                  "use it (a .npz keeps it)", file=sys.stderr)
     freq = np.bincount(fields.ravel(), minlength=model.n_classes) / fields.size
     print(f"wrote {args.count} {args.model.upper()} fields of {args.rows} x {args.cols} to {out}; "
           f"class frequencies {np.round(freq, 3).tolist()}")
