@@ -293,7 +293,8 @@ def test_save_and_load_round_trip(tmp_path):
 
 def test_stored_k_is_refused_on_mismatch(tmp_path):
     save_truth(small_truth(), tmp_path / "t.npz")
-    with pytest.raises(InputError, match=r"stored with K = 3 classes .*K = 4 was asked for: pass --classes 3"):
+    with pytest.raises(InputError, match=r"stored with K = 3 classes.*, not the 4 asked for: "
+                                         r"pass --classes 3, or leave --classes out"):
         load_truth(tmp_path / "t.npz", 4)
 
 

@@ -48,6 +48,20 @@ def _extent(grid: FieldGrid) -> list[float]:
     return [0, grid.cols * grid.plot_length_m, grid.rows * grid.plot_width_m, 0]  # true aspect on any plots
 
 
+#: Beyond this ratio of the field's long side to its short side a map is stretched to fill the
+#: axes (a 1 x 3000 strip at true scale is a hairline); the short axis says "not to scale".
+MAX_TRUE_ASPECT = 8.0
+
+
+def _label_axes(ax, grid: FieldGrid) -> None:
+    x_m, y_m = grid.cols * grid.plot_length_m, grid.rows * grid.plot_width_m
+    stretched = max(x_m, y_m) > MAX_TRUE_ASPECT * min(x_m, y_m)
+    if stretched:
+        ax.set_aspect("auto")
+    ax.set_xlabel("x (m, along rows)" + (", not to scale" if stretched and x_m < y_m else ""))
+    ax.set_ylabel("y (m" + (", not to scale)" if stretched and y_m <= x_m else ")"))
+
+
 def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int, mask: ArrayLike | None = None):
     cmap, norm = _class_cmap(n_classes)
     data = np.asarray(classes).reshape(grid.shape)
@@ -57,8 +71,7 @@ def _draw_classes(ax, grid: FieldGrid, classes: ArrayLike, n_classes: int, mask:
                     extent=_extent(grid), interpolation="nearest")
     cb = ax.figure.colorbar(img, ax=ax, ticks=range(n_classes), fraction=0.046, pad=0.04)
     cb.ax.set_yticklabels([f"class {k + 1}" for k in range(n_classes)])  # people count from 1
-    ax.set_xlabel("x (m, along rows)")
-    ax.set_ylabel("y (m)")
+    _label_axes(ax, grid)
     return img
 
 
@@ -80,8 +93,7 @@ def plot_scalar_map(values: ArrayLike, grid: FieldGrid, path: str | Path, title:
                     extent=_extent(grid), interpolation="nearest", vmin=vmin, vmax=vmax)
     fig.colorbar(img, ax=ax, fraction=0.046, pad=0.04, label=label)
     ax.set_title(title)
-    ax.set_xlabel("x (m, along rows)")
-    ax.set_ylabel("y (m)")
+    _label_axes(ax, grid)
     fig.tight_layout()
     return save_figure(fig, path)
 

@@ -208,3 +208,19 @@ def test_adjacent_parcels_make_one_field(tmp_path):
     p = ogr(tmp_path / "parcels.gpkg", [west, east], "EPSG:4326", "GPKG")
     merged = read_boundary(p)
     assert merged.geom_type == "Polygon" and merged.area == pytest.approx(west.area + east.area)
+
+
+def test_parcels_far_apart_are_mapped_as_one_field_with_a_warning(tmp_path, caplog):
+    """Two parcels ~650 m apart make one grid over both and a flight across the gap: said, not
+    silent; parcels a track's width apart are not warned about."""
+    west = Polygon([(1.450, 43.600), (1.451, 43.600), (1.451, 43.601), (1.450, 43.601)])
+    far = Polygon([(1.460, 43.600), (1.461, 43.600), (1.461, 43.601), (1.460, 43.601)])
+    near = Polygon([(1.4512, 43.600), (1.4522, 43.600), (1.4522, 43.601), (1.4512, 43.601)])  # ~16 m
+    with caplog.at_level(logging.WARNING, logger="fieldscout.geo.field"):
+        field = load_field(ogr(tmp_path / "far.gpkg", [west, far], "EPSG:4326", "GPKG"), plot_size_m=5.0)
+    assert "2 parcels lie up to" in caplog.text and "mapped as one field" in caplog.text
+    assert 0 < field.mask.mean() < 0.3  # one grid over both, most of it outside the parcels
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="fieldscout.geo.field"):
+        load_field(ogr(tmp_path / "near.gpkg", [west, near], "EPSG:4326", "GPKG"), plot_size_m=5.0)
+    assert "parcels lie" not in caplog.text

@@ -327,8 +327,9 @@ def _from_npz(p: Path, n_classes: int | None) -> TruthFields:
     except InputError as exc:
         raise InputError(f"{p}: {exc}") from None
     if n_classes is not None and n_classes != stored:
-        raise InputError(f"{p}: stored with K = {stored} classes ({rule.describe()}), but K = {n_classes} was asked "
-                         f"for: pass --classes {stored}")
+        how = "" if rule.kind == "unstated" else f" ({rule.describe()})"
+        raise InputError(f"{p}: stored with K = {stored} classes{how}, not the {n_classes} asked for: pass "
+                         f"--classes {stored}, or leave --classes out")
     return truth
 
 

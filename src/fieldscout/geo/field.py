@@ -24,7 +24,7 @@ import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -499,4 +499,23 @@ def load_field(path: str | Path, plot_size_m: float = 3.0, bearing_deg: float | 
     mask = shapely.contains_xy(utm, centres[:, 0], centres[:, 1])
     if not mask.any():
         raise InputError(f"{path}: the field is smaller than one {plots} plot")
+    _warn_far_apart(path, utm, max(plot_size_m, length_m))
     return GeoField(grid, mask, epsg, origin, theta, lonlat, utm, str(path), source_crs)
+
+
+#: Parcels farther apart than this many plots (and :data:`FAR_APART_MIN_M`) are warned about.
+FAR_APART_PLOTS = 5
+FAR_APART_MIN_M = 30.0
+
+
+def _warn_far_apart(path: str | Path, utm: Any, plot_m: float) -> None:
+    """Warn when the boundary's parcels lie far apart: they are mapped as one field (one grid
+    over all of them, the flight crossing the gaps), which may not be what was meant."""
+    parts = list(getattr(utm, "geoms", ()))
+    if len(parts) < 2:
+        return
+    nearest = [min(a.distance(b) for j, b in enumerate(parts) if j != i) for i, a in enumerate(parts)]
+    gap = max(nearest)
+    if gap > max(FAR_APART_PLOTS * plot_m, FAR_APART_MIN_M):
+        log.warning("%s: its %d parcels lie up to %.0f m apart and are mapped as one field (the flight crosses "
+                    "the gaps); give each parcel its own file to map it alone", path, len(parts), gap)
