@@ -230,6 +230,32 @@ def test_a_learned_mission_resumes_with_exactly_the_same_priors(small, tmp_path)
         run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True, replay=part, strategy_options=opts)
 
 
+def test_a_learned_mission_lands_with_the_map_averaged_over_the_couplings(small):
+    """The landed map (summary, last trace row) is the last fit's averaged posterior over the
+    photos flown, not the map at the couplings' mode; the mode's map is what the same knowledge
+    lands with when the learner is told not to average."""
+    from fieldscout.mission.knowledge import MapKnowledge, PriorLearner
+    from fieldscout.quality import ces
+
+    model, truth = small
+    res = run_mission(truth, model, "replanning", "energy", 25_000.0, learn=True, strategy_options={"n_goals": 4})
+    assert res.summary["map_couplings_averaged"] > 1
+    photos = dict(zip(res.path, (row["observed"] for row in res.trace), strict=True))
+    maps = {}
+    for average in (True, False):
+        knowledge = MapKnowledge(model, PriorLearner(average_map=average))
+        for plot, seen in photos.items():
+            knowledge.observe(plot, seen, None)
+        knowledge.relearn(force=True)
+        assert knowledge.land() == (res.summary["map_couplings_averaged"] if average else 0)
+        maps[average] = knowledge.posterior.map()
+    assert round(ces(maps[True].reshape(truth.shape), truth), 6) == res.summary["ces"] == res.trace[-1]["ces"]
+    mode = knowledge.learner.last.model.posterior(photos).map()
+    assert np.array_equal(maps[False], mode)
+    fixed = run_mission(truth, model, "replanning", "energy", 25_000.0, strategy_options={"n_goals": 4})
+    assert "map_couplings_averaged" not in fixed.summary
+
+
 def test_learning_lifts_a_real_survey_field_above_its_commonest_class():
     from fieldscout.fields import builtin
 

@@ -467,3 +467,42 @@ def test_a_warm_start_from_another_field_is_refused():
     with pytest.raises(InputError, match="the fit of another field"):
         fs.mrf.fit_parameters(model, photos, warm_start=other)
     fs.mrf.fit_parameters(model, photos, warm_start=other.parameters)  # its values are a fine start
+
+
+@pytest.mark.parametrize("noisy", [False, True])
+def test_the_averaged_posterior_is_the_weighted_mean_over_the_coupling_grid(small_case, noisy):
+    """Each kept grid coupling's own BP beliefs, weighted by its posterior weight (renormalised
+    over the kept points): recomputed here point by point, independently of the method."""
+    grid, _, obs = small_case
+    start = MRFParameters.default(3).build(grid)
+    if noisy:
+        lik = {p: np.where(np.arange(3) == c, 0.8, 0.1) for p, c in obs.items()}
+        res = fit_parameters(start, likelihoods=lik)
+        post = res.model.posterior(likelihoods=lik)
+    else:
+        res = fit_parameters(start, obs)
+        post = res.model.posterior(obs)
+    averaged = res.averaged_posterior(post)
+    w = res.coupling_weights
+    kept = w >= 1e-3
+    assert 1 < kept.sum() <= w.size
+    u, form = res.parameters.log_unary, res.parameters.pair_form
+    want = sum(wi * MRFParameters(u, bt, bo, form).build(grid).posterior(post.observed, likelihoods=post.likelihoods)
+               .marginals for (bt, bo), wi in zip(res.coupling_grid[kept], w[kept], strict=True)) / w[kept].sum()
+    np.testing.assert_allclose(averaged.marginals, want, atol=1e-6)
+    np.testing.assert_allclose(averaged.marginals.sum(axis=1), 1.0)
+    assert averaged.observed == post.observed and averaged.model is post.model
+    if not noisy:  # a photographed plot stays certain
+        assert np.all(averaged.marginals[list(obs)].max(axis=1) == pytest.approx(1.0))
+    assert not np.array_equal(averaged.marginals, post.marginals)
+    one = res.averaged_posterior(post, min_weight=float(w.max()))  # the heaviest point alone
+    top = np.unravel_index(np.argmax(w), w.shape)[0]
+    np.testing.assert_allclose(one.marginals, MRFParameters(u, *res.coupling_grid[top], form).build(grid)
+                               .posterior(post.observed, likelihoods=post.likelihoods).marginals, atol=1e-6)
+
+
+def test_a_bethe_fit_has_no_grid_to_average_over(small_case):
+    grid, _, obs = small_case
+    res = fit_parameters(MRFParameters.default(3).build(grid), obs, method="bethe")
+    post = res.model.posterior(obs)
+    assert res.averaged_posterior(post) is post

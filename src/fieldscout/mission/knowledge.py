@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..mrf.belief_propagation import Posterior, infer
-from ..mrf.fitting import FitResult, ParameterPrior, fit_parameters
+from ..mrf.fitting import AVERAGE_MIN_WEIGHT, FitResult, ParameterPrior, fit_parameters
 from ..mrf.model import PairwiseMRF
 
 __all__ = ["LOCAL_UPDATE_HALF", "Learner", "MapKnowledge", "PriorLearner", "describe_prior"]
@@ -47,11 +47,15 @@ class PriorLearner:
     growth : float
     pair_form : {"linear", "potts"}, optional
         Default the start model's form (the paper's linear one).
+    average_map : bool
+        Land with the map averaged over the couplings' posterior (:meth:`MapKnowledge.land`,
+        :meth:`~fieldscout.mrf.fitting.FitResult.averaged_posterior`) rather than taken at its mode.
     """
 
     def __init__(self, prior: ParameterPrior | None = None, *, min_photos: int = 8, growth: float = 0.25,
-                 pair_form: str | None = None):
+                 pair_form: str | None = None, average_map: bool = True):
         self.prior = prior
+        self.average_map = bool(average_map)
         self.min_photos = int(min_photos)
         self.growth = float(growth)
         self.pair_form = pair_form
@@ -97,6 +101,7 @@ class MapKnowledge:
         self.model = model
         self.learner = learner
         self.posterior: Posterior = model.posterior()
+        self.landed_points = 0
 
     @property
     def n_classes(self) -> int:
@@ -142,6 +147,23 @@ class MapKnowledge:
         self.model = model
         self.posterior = infer(model, post.observed, likelihoods=post.likelihoods, warm_start=post)
         return describe_prior(self.model)
+
+
+    def land(self) -> int:
+        """The map the mission lands with: when the learner asks for it (``average_map``), the
+        beliefs averaged over its last fit's coupling posterior; return how many couplings were
+        averaged (0: the beliefs stay at the fitted prior's). Call after the last photo's re-fit."""
+        last = getattr(self.learner, "last", None)
+        if not getattr(self.learner, "average_map", False) or not isinstance(last, FitResult):
+            return 0
+        if last.model is not self.model:  # the fit is not the prior the beliefs are under
+            return 0
+        averaged = last.averaged_posterior(self.posterior)
+        if averaged is self.posterior:
+            return 0
+        self.posterior = averaged
+        self.landed_points = int(np.count_nonzero(last.coupling_weights >= AVERAGE_MIN_WEIGHT))
+        return self.landed_points
 
 
 def describe_prior(model: PairwiseMRF) -> dict[str, Any]:

@@ -175,6 +175,8 @@ def fly(strategy: Strategy, state: MissionState, observers: Observers, clock: De
     final = knowledge.relearn(force=True) if knowledge.learner is not None and knowledge.learner_behind() else None
     if final is not None:                                  # the map from every photo's evidence
         observers.on_prior(PriorEvent(len(state.path), final, final=True))
+    if knowledge.learner is not None:
+        knowledge.land()                                   # averaged over the couplings it may have
     if sent_home is not None:
         reason = f"{STOP_SENT_HOME}: {sent_home}"
     elif state.at_limit:

@@ -390,17 +390,20 @@ class Mission:
                                ("nearest_neighbour", nearest_neighbour_map(grid, seen, inside))):
                 summary[f"baseline_{label}_ces"] = round(ces(est, truth, inside), 6)
             summary["true_commonest_share"] = round(true_commonest_share(truth, inside), 6)
-        if trace.final_prior is not None and trace.rows:
-            # the end-of-flight re-estimation (from every photo) changes the map, not the photos:
-            # the last row shows the map as landed, the one summary.json and the outputs hold
+        if (trace.final_prior is not None or k.landed_points) and trace.rows:
+            # the end-of-flight re-estimation (from every photo) and the average over the
+            # couplings change the map, not the photos: the last row shows the map as landed,
+            # the one summary.json and the outputs hold
             last = trace.rows[-1]
-            last["prior"] = trace.final_prior
+            if trace.final_prior is not None:
+                last["prior"] = trace.final_prior
             if truth is not None:
                 last["ces"], last["eps_per_plot"] = summary["ces"], summary["eps_per_plot"]
         summary["learn"] = k.learner is not None
         summary["prior"] = describe_prior(k.model)
         if k.learner is not None:
             summary["initial_prior"] = describe_prior(k.initial_model)
+            summary["map_couplings_averaged"] = k.landed_points
         outcome = strategy.outcome()
         if outcome:
             summary["decided"] = outcome

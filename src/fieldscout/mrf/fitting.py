@@ -41,7 +41,7 @@ from ..errors import InputError
 from ..grid import FieldGrid
 from ..validation import check_bool, check_integer, check_mask, check_number
 from . import _fitting_kernels, _kernels
-from .belief_propagation import FALLBACK_DAMPING, normalise_observations
+from .belief_propagation import FALLBACK_DAMPING, Posterior, normalise_observations
 from .model import PAIR_FORMS, PairForm, PairwiseMRF, pair_feature, parametric
 
 __all__ = [
@@ -850,6 +850,10 @@ def _log_dirichlet_norm(k: int, alpha: float) -> float:
 
 
 # ------------------------------------------------------------------------------ the results
+#: Grid couplings below this posterior weight are left out of :meth:`FitResult.averaged_posterior`.
+AVERAGE_MIN_WEIGHT = 1e-3
+
+
 @dataclass(frozen=True, eq=False)
 class FitResult:
     """What :func:`fit_parameters` found, and the state to warm-start the next fit.
@@ -891,6 +895,33 @@ class FitResult:
     coupling_weights: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
     unequal_classes_weight: float = 1.0
     state: Any = field(default=None, repr=False)
+
+    def averaged_posterior(self, posterior: Posterior, *, min_weight: float = AVERAGE_MIN_WEIGHT) -> Posterior:
+        """The beliefs given the photos of ``posterior`` averaged over the couplings' posterior
+        instead of taken at its mode: each grid coupling of weight ``>= min_weight`` (weights
+        renormalised), with the fitted class potentials, gets its own BP run on the photos, and
+        the marginals are their weighted mean (the rest of ``posterior`` is kept, its messages
+        those of the mode's run). From a few dozen photos the couplings' posterior is flat (the 8
+        heaviest of the 36 grid points hold about half of it), and the mode alone is a noisy
+        pick from it: on fixed designs' photos the averaged map lost less against the true prior's
+        (``docs/learning.md``). A ``"bethe"`` fit has no grid: ``posterior`` comes back as given."""
+        from .belief_propagation import infer
+
+        w = self.coupling_weights
+        keep = np.flatnonzero(w >= float(min_weight)) if w.size else np.zeros(0, dtype=np.int64)
+        if keep.size == 0:
+            return posterior
+        p = self.parameters
+        model = self.model
+        total = np.zeros_like(posterior.marginals)
+        for i in keep:  # in grid order: the same sum, bit for bit, on every replay
+            bt, bo = self.coupling_grid[i]
+            point = MRFParameters(p.log_unary, float(bt), float(bo), p.pair_form).build(model.grid, model.mask)
+            beliefs = infer(point, posterior.observed, likelihoods=posterior.likelihoods, warm_start=posterior,
+                            on_nonconvergence="ignore")
+            total += w[i] * beliefs.marginals
+        total /= float(w[keep].sum())
+        return dataclasses.replace(posterior, marginals=total)
 
     def exact_warm_start(self) -> FitResult:
         """This result with only the state a warm start reproduces exactly: the coupling grid's
