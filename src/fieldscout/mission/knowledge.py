@@ -148,7 +148,6 @@ class MapKnowledge:
         self.posterior = infer(model, post.observed, likelihoods=post.likelihoods, warm_start=post)
         return describe_prior(self.model)
 
-
     def land(self) -> int:
         """The map the mission lands with: when the learner asks for it (``average_map``), the
         beliefs averaged over its last fit's coupling posterior; return how many couplings were

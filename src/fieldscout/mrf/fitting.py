@@ -41,7 +41,7 @@ from ..errors import InputError
 from ..grid import FieldGrid
 from ..validation import check_bool, check_integer, check_mask, check_number
 from . import _fitting_kernels, _kernels
-from .belief_propagation import FALLBACK_DAMPING, Posterior, normalise_observations
+from .belief_propagation import FALLBACK_DAMPING, Posterior, infer, normalise_observations
 from .model import PAIR_FORMS, PairForm, PairwiseMRF, pair_feature, parametric
 
 __all__ = [
@@ -905,8 +905,6 @@ class FitResult:
         heaviest of the 36 grid points hold about half of it), and the mode alone is a noisy
         pick from it: on fixed designs' photos the averaged map lost less against the true prior's
         (``docs/learning.md``). A ``"bethe"`` fit has no grid: ``posterior`` comes back as given."""
-        from .belief_propagation import infer
-
         w = self.coupling_weights
         keep = np.flatnonzero(w >= float(min_weight)) if w.size else np.zeros(0, dtype=np.int64)
         if keep.size == 0:
