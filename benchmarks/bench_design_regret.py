@@ -3,7 +3,7 @@
 Issue 9 asks a learning mission, which starts from beta = 1 and does not know whether the field
 is M1 (isotropic, beta 2) or M2 (beta_t 4 along the tillage rows, beta_o 1), to map within 0.01
 CES of the mission that knows the true prior. The true-prior survey flies the best design for
-its model (at 60 kJ a different family for each: M1 columns with staggered steps, M2 dense
+its model (at 60 kJ a different family for each: M1 rows with staggered steps, M2 dense
 columns). This measures what the best *single* design loses, on either model, against the
 design that model would choose: the regret a mission pays when it picks its design before its
 photos tell M1 from M2. A design chosen with the maps made under the true model, so the
@@ -17,12 +17,13 @@ For the paper's 17 x 25 field (energy model, launch bottom-left, no sampling lim
 2. Screen: realised CES of each on ``--screen`` fields of each model (the MPM map under the
    true model, :func:`design_ces`); keep the ``--keep`` designs of least maximum regret and
    each model's ``--keep`` best.
-3. Score the kept designs on ``--test`` new fields of each model; per model, regret = the best
-   kept design's CES minus this design's (paired, mean +- SE over the fields). The design of
-   least maximum regret over M1 and M2 is printed with its regrets.
+3. Choose, on ``--select`` new fields of each model, each model's best kept design and the
+   kept design of least maximum regret over M1 and M2.
+4. Score the chosen designs on ``--test`` other new fields; per model, regret = that model's
+   chosen best design's CES minus this design's (paired, mean +- SE over the fields).
 
-Run: ``python benchmarks/bench_design_regret.py [--screen 24] [--keep 12] [--test 96]``
-(about 4 minutes on one core).
+Run: ``python benchmarks/bench_design_regret.py [--screen 24] [--keep 12] [--select 96] [--test 96]``
+(about 3 minutes on one core).
 """
 
 from __future__ import annotations
@@ -76,7 +77,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--screen", type=int, default=24, help="fields per model to screen every design on")
     ap.add_argument("--keep", type=int, default=12, help="designs kept for the test (least regret, each model's best)")
-    ap.add_argument("--test", type=int, default=96, help="new fields per model to score the kept designs on")
+    ap.add_argument("--select", type=int, default=96, help="new fields per model to choose among the kept designs on")
+    ap.add_argument("--test", type=int, default=96, help="other new fields per model to score the chosen designs on")
     args = ap.parse_args()
     models = {"M1": fs.mrf.m1(GRID, beta=2.0), "M2": fs.mrf.m2(GRID)}
     print("| budget | design of least maximum regret | its photos | regret on M1 | regret on M2 | "
@@ -91,11 +93,13 @@ def main() -> None:
         for k in models:
             kept |= set(np.argsort(-screen[k], kind="stable")[: args.keep].tolist())
         idx = sorted(kept)
-        test = scores(models, [sets[i] for i in idx], args.test, FIELD_SEED + 1)
-        best = {k: int(np.argmax(test[k].mean(axis=1))) for k in models}
-
-        worst = np.max([test[k][best[k]].mean() - test[k].mean(axis=1) for k in models], axis=0)
+        # chosen on one set of fields, scored on another: chosen and scored on the same fields,
+        # the regrets would come out optimistic
+        chosen = scores(models, [sets[i] for i in idx], args.select, FIELD_SEED + 1)
+        best = {k: int(np.argmax(chosen[k].mean(axis=1))) for k in models}
+        worst = np.max([chosen[k][best[k]].mean() - chosen[k].mean(axis=1) for k in models], axis=0)
         j = int(np.argmin(worst))
+        test = scores(models, [sets[i] for i in idx], args.test, FIELD_SEED + 2)
         print(f"| {budget / 1000:g} kJ | {names[idx[j]]} | {len(sets[idx[j]])} | {paired(test, best, 'M1', j)} | "
               f"{paired(test, best, 'M2', j)} | {names[idx[best['M1']]]} | {paired(test, best, 'M2', best['M1'])} | "
               f"{names[idx[best['M2']]]} | {paired(test, best, 'M1', best['M2'])} | "

@@ -48,8 +48,10 @@ def test_a_bare_npy_of_other_than_four_classes_says_what_to_give(tmp_path):
                   cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert "does not store K = 3; give --classes 3" in out.stderr
-    four = run_cli("generate", "--count", "1", "--rows", "4", "--cols", "5", "--out", "g.npy", cwd=tmp_path)
-    assert four.returncode == 0 and "note:" not in four.stderr
+    four = run_cli("generate", "--count", "1", "--rows", "4", "--cols", "5", "--seed", "1", "--plot-size", "3",
+                   "--out", "g.npy", cwd=tmp_path)  # the default plot size: nothing lost
+    assert four.returncode == 0, four.stderr
+    assert ("note:" in four.stderr) == (np.load(tmp_path / "g.npy").max() < 3)  # a sample without class 3
 
 
 def test_bad_input_is_one_line_and_status_2(tmp_path):

@@ -379,7 +379,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     if out.suffix.lower() not in (".npz", ".npy"):
         raise InputError(f"--out {out}: name it *.npz (the fields with their K and plot size) or *.npy (the bare "
                          "class arrays)")
-    if out.suffix.lower() == ".npy" and (args.plot_size is not None or args.plot_length is not None):
+    if out.suffix.lower() == ".npy" and not model.grid.plot_width_m == model.grid.plot_length_m == DEFAULT_PLOT_SIZE:
         raise InputError(f"--out {out}: a .npy holds the class arrays only, and the plot size would be lost; "
                          "name it *.npz to keep it")
     _refuse_existing(out, args.force)
@@ -399,7 +399,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         save_truth(truth, out)
     else:
         save_npy(out, fields)
-        if model.n_classes != 4:  # read back as 4 classes unless told: say so where it is written
+        if model.n_classes != 4 or fields.max() < model.n_classes - 1:
+            # no K stored: `show` reads it as 4 classes, a mission as its top class + 1
             print(f"note: {out} does not store K = {model.n_classes}; give --classes {model.n_classes} when you "
                   "use it (a .npz keeps it)", file=sys.stderr)
     freq = np.bincount(fields.ravel(), minlength=model.n_classes) / fields.size

@@ -218,9 +218,14 @@ def test_parcels_far_apart_are_mapped_as_one_field_with_a_warning(tmp_path, capl
     near = Polygon([(1.4512, 43.600), (1.4522, 43.600), (1.4522, 43.601), (1.4512, 43.601)])  # ~16 m
     with caplog.at_level(logging.WARNING, logger="fieldscout.geo.field"):
         field = load_field(ogr(tmp_path / "far.gpkg", [west, far], "EPSG:4326", "GPKG"), plot_size_m=5.0)
-    assert "2 parcels lie up to" in caplog.text and "mapped as one field" in caplog.text
+    assert "2 parcels lie in 2 groups more than 30 m apart" in caplog.text and "mapped as one field" in caplog.text
     assert 0 < field.mask.mean() < 0.3  # one grid over both, most of it outside the parcels
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="fieldscout.geo.field"):
         load_field(ogr(tmp_path / "near.gpkg", [west, near], "EPSG:4326", "GPKG"), plot_size_m=5.0)
     assert "parcels lie" not in caplog.text
+    # two pairs of parcels a track apart, the pairs ~650 m apart: each parcel has a near neighbour
+    far_near = Polygon([(1.4612, 43.600), (1.4622, 43.600), (1.4622, 43.601), (1.4612, 43.601)])
+    with caplog.at_level(logging.WARNING, logger="fieldscout.geo.field"):
+        load_field(ogr(tmp_path / "pairs.gpkg", [west, near, far, far_near], "EPSG:4326", "GPKG"), plot_size_m=5.0)
+    assert "4 parcels lie in 2 groups" in caplog.text

@@ -492,6 +492,7 @@ def test_the_averaged_posterior_is_the_weighted_mean_over_the_coupling_grid(smal
     np.testing.assert_allclose(averaged.marginals, want, atol=1e-6)
     np.testing.assert_allclose(averaged.marginals.sum(axis=1), 1.0)
     assert averaged.observed == post.observed and averaged.model is post.model
+    assert not averaged.marginals.flags.writeable and averaged.converged
     if not noisy:  # a photographed plot stays certain
         assert np.all(averaged.marginals[list(obs)].max(axis=1) == pytest.approx(1.0))
     assert not np.array_equal(averaged.marginals, post.marginals)

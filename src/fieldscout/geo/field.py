@@ -509,13 +509,19 @@ FAR_APART_MIN_M = 30.0
 
 
 def _warn_far_apart(path: str | Path, utm: Any, plot_m: float) -> None:
-    """Warn when the boundary's parcels lie far apart: they are mapped as one field (one grid
-    over all of them, the flight crossing the gaps), which may not be what was meant."""
+    """Warn when the boundary's parcels form groups far apart: they are mapped as one field (one
+    grid over all of them, the flight crossing the gaps), which may not be what was meant.
+    Parcels closer than the threshold to one another form one group (trial plots between
+    alleys); the groups are the parts of the union of the parcels grown by half of it."""
+    import shapely
+
     parts = list(getattr(utm, "geoms", ()))
     if len(parts) < 2:
         return
-    nearest = [min(a.distance(b) for j, b in enumerate(parts) if j != i) for i, a in enumerate(parts)]
-    gap = max(nearest)
-    if gap > max(FAR_APART_PLOTS * plot_m, FAR_APART_MIN_M):
-        log.warning("%s: its %d parcels lie up to %.0f m apart and are mapped as one field (the flight crosses "
-                    "the gaps); give each parcel its own file to map it alone", path, len(parts), gap)
+    threshold = max(FAR_APART_PLOTS * plot_m, FAR_APART_MIN_M)
+    grown = shapely.union_all(shapely.buffer(np.array(parts, dtype=object), threshold / 2))
+    groups = list(getattr(grown, "geoms", [grown]))
+    if len(groups) > 1:
+        log.warning("%s: its %d parcels lie in %d groups more than %.0f m apart, mapped as one field (the flight "
+                    "crosses the gaps); give each group its own file to map it alone", path, len(parts),
+                    len(groups), threshold)

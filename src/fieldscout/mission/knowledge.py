@@ -157,11 +157,11 @@ class MapKnowledge:
             return 0
         if last.model is not self.model:  # the fit is not the prior the beliefs are under
             return 0
-        averaged = last.averaged_posterior(self.posterior)
+        averaged = last.averaged_posterior(self.posterior, min_weight=AVERAGE_MIN_WEIGHT)
         if averaged is self.posterior:
             return 0
         self.posterior = averaged
-        self.landed_points = int(np.count_nonzero(last.coupling_weights >= AVERAGE_MIN_WEIGHT))
+        self.landed_points = int(np.count_nonzero(last.coupling_weights >= AVERAGE_MIN_WEIGHT))  # those averaged
         return self.landed_points
 
 

@@ -73,7 +73,8 @@ class MissionResult:
     Attributes
     ----------
     posterior : Posterior
-        Final beliefs (under the final, possibly re-estimated, prior).
+        Final beliefs (under the final, possibly re-estimated, prior; a learning mission's
+        averaged over its couplings' posterior, ``FitResult.averaged_posterior``).
     estimate : ndarray (rows, cols)
         Their MPM map.
     trace : list of dict

@@ -904,22 +904,31 @@ class FitResult:
         those of the mode's run). From a few dozen photos the couplings' posterior is flat (the 8
         heaviest of the 36 grid points hold about half of it), and the mode alone is a noisy
         pick from it: on fixed designs' photos the averaged map lost less against the true prior's
-        (``docs/learning.md``). A ``"bethe"`` fit has no grid: ``posterior`` comes back as given."""
+        (``docs/learning.md``). A ``"bethe"`` fit has no grid: ``posterior`` comes back as given.
+
+        Each run takes ``posterior``'s BP options; ``converged`` holds only if every run
+        converged. The messages stay the mode's: a photo added with ``observe`` continues from
+        the mode's beliefs, not from the average (average again after it)."""
         w = self.coupling_weights
         keep = np.flatnonzero(w >= float(min_weight)) if w.size else np.zeros(0, dtype=np.int64)
         if keep.size == 0:
             return posterior
         p = self.parameters
         model = self.model
+        o = posterior.options
         total = np.zeros_like(posterior.marginals)
+        converged = posterior.converged
         for i in keep:  # in grid order: the same sum, bit for bit, on every replay
             bt, bo = self.coupling_grid[i]
             point = MRFParameters(p.log_unary, float(bt), float(bo), p.pair_form).build(model.grid, model.mask)
-            beliefs = infer(point, posterior.observed, likelihoods=posterior.likelihoods, warm_start=posterior,
-                            on_nonconvergence="ignore")
+            beliefs = infer(point, posterior.observed, likelihoods=posterior.likelihoods, tol=o.tol,
+                            max_iters=o.max_iters, damping=o.damping, schedule=o.schedule,
+                            on_nonconvergence="ignore", warm_start=posterior)
             total += w[i] * beliefs.marginals
+            converged = converged and beliefs.converged
         total /= float(w[keep].sum())
-        return dataclasses.replace(posterior, marginals=total)
+        total.setflags(write=False)
+        return dataclasses.replace(posterior, marginals=total, converged=converged)
 
     def exact_warm_start(self) -> FitResult:
         """This result with only the state a warm start reproduces exactly: the coupling grid's
