@@ -123,7 +123,6 @@ def _sniff(p: Path, lines: list[str]) -> tuple[str, bool]:
                      f"first lines){comment}: give --delimiter")
 
 
-
 @dataclass(frozen=True)
 class Table:
     """A survey table as text: ``names`` (header) and one list of stripped entries per data row.

@@ -155,14 +155,12 @@ class MapKnowledge:
         last = getattr(self.learner, "last", None)
         if not getattr(self.learner, "average_map", False) or not isinstance(last, FitResult):
             return 0
-        if last.model is not self.model:  # the fit is not the prior the beliefs are under
+        points = int(np.count_nonzero(last.coupling_weights >= AVERAGE_MIN_WEIGHT))  # those averaged
+        if last.model is not self.model or points == 0:  # not the prior the beliefs are under; no grid
             return 0
-        averaged = last.averaged_posterior(self.posterior, min_weight=AVERAGE_MIN_WEIGHT)
-        if averaged is self.posterior:
-            return 0
-        self.posterior = averaged
-        self.landed_points = int(np.count_nonzero(last.coupling_weights >= AVERAGE_MIN_WEIGHT))  # those averaged
-        return self.landed_points
+        self.posterior = last.averaged_posterior(self.posterior, min_weight=AVERAGE_MIN_WEIGHT)
+        self.landed_points = points
+        return points
 
 
 def describe_prior(model: PairwiseMRF) -> dict[str, Any]:
